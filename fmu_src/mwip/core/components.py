@@ -1,0 +1,208 @@
+"""Sampled-data components: the plant and the TSMC-NDO as stepping objects.
+
+These are what the FMUs run: each FMU adapter owns one of these objects and
+maps its FMI variables onto it. The master's in-process loop and the tests
+drive the same objects directly.
+
+Coupling semantics (sample-and-hold): the plant holds ``u`` constant over a
+communication step ``[t_k, t_k + h)``; the controller sees the plant only at
+the communication points ``t_k``.
+
+References
+----------
+.. [1] S. Ri et al., Math. Probl. Eng. 2014, 284216.
+"""
+
+from __future__ import annotations
+
+from .control import tsmc_ndo_torque
+from .model import plant_advance
+from .observer import disturbance_estimate, initial_observer_state, observer_trapezoid_step
+from .params import MwipParams, TsmcNdoGains, inertia
+from .surface import cubic_coefficients, reference_trajectory
+
+State = tuple[float, float, float, float]
+
+
+class PlantModel:
+    """The true MWIP plant, eq. (4) of [1]_, advanced by RK4 substeps.
+
+    Parameters
+    ----------
+    params : MwipParams
+        True physical parameters (Table 2).
+    initial_state : tuple of float
+        ``(theta_w, omega_w, theta_b, omega_b)`` at the start time.
+    disturbance : tuple of float
+        ``(amplitude [N.m], omega [rad/s], phase [rad])`` of eq. (31).
+    max_substep : float
+        Largest internal RK4 substep [s].
+
+    Notes
+    -----
+    A fall (``|theta_b|`` reaching ``pi/2``) is final: the state is frozen at
+    the fall with ``theta_b = +-pi/2`` and zero velocities, ``fallen`` is set
+    and ``t_fall`` records the time. See :func:`~.model.plant_advance`.
+    """
+
+    def __init__(
+        self,
+        params: MwipParams,
+        initial_state: State,
+        disturbance: tuple[float, float, float],
+        max_substep: float,
+    ) -> None:
+        self.k = inertia(params)
+        self.Dw = params.Dw
+        self.Db = params.Db
+        self.disturbance = tuple(disturbance)
+        self.max_substep = max_substep
+        self.state: State = tuple(float(x) for x in initial_state)
+        self.t_fall: float | None = None
+
+    @property
+    def fallen(self) -> bool:
+        """True once ``|theta_b|`` has reached ``pi/2``."""
+        return self.t_fall is not None
+
+    def step(self, t: float, h: float, u: float, tau_ext: float = 0.0) -> bool:
+        """Advance from ``t`` to ``t + h`` with ``u`` and ``tau_ext`` held.
+
+        Parameters
+        ----------
+        t : float
+            Communication point [s].
+        h : float
+            Communication step [s], > 0.
+        u : float
+            Motor torque [N.m].
+        tau_ext : float, optional
+            Extra external torque added to eq. (31) [N.m].
+
+        Returns
+        -------
+        bool
+            True if the body fell during this step.
+        """
+        if self.t_fall is not None:
+            return False
+        amplitude, omega, phase = self.disturbance
+        self.state, self.t_fall = plant_advance(
+            self.k, self.Dw, self.Db, t, self.state, h, u, (amplitude, omega, phase, tau_ext), self.max_substep
+        )
+        return self.t_fall is not None
+
+
+class TsmcNdoController:
+    """The TSMC-NDO of [1]_ as a sampled-data controller with direct feedthrough.
+
+    At a communication point ``t_k`` the inputs ``(theta_w, omega_w, theta_b,
+    omega_b)`` are the plant's samples; :meth:`outputs` returns the torque
+    for ``[t_k, t_k + h)`` computed from them, with eqs. (13), (23), (25),
+    (32) and (34). :meth:`step` then moves to ``t_k + h``.
+
+    The observer state ``z`` of eq. (16) is integrated by the trapezoidal
+    rule over each step, :func:`~.observer.observer_trapezoid_step`. The
+    step's end sample is the next input: ``z(t_k+1)`` is computed when the
+    outputs at ``t_k+1`` are needed, always from the saved ``z(t_k)``, so the
+    correction is made exactly once per step however often the outputs are
+    read and however often the inputs are set again.
+
+    Until the first :meth:`step`, the cubic of eq. (33) and the initial
+    observer state (``tau_d_hat(0) = 0``) follow the current inputs: they are
+    the inputs at the start time, and are frozen by the first step.
+
+    Parameters
+    ----------
+    nominal : MwipParams
+        Nominal model known to the controller (Table 2, nominal body).
+    gains : TsmcNdoGains
+        Design parameters (Table 3).
+    start_time : float, optional
+        Start time [s]; ``v`` is evaluated at ``t - start_time``.
+    inputs : tuple of float, optional
+        Initial input values.
+    """
+
+    def __init__(
+        self,
+        nominal: MwipParams,
+        gains: TsmcNdoGains,
+        start_time: float = 0.0,
+        inputs: State = (0.0, 0.0, 0.0, 0.0),
+    ) -> None:
+        self.k_hat = inertia(nominal)
+        self.gains = gains
+        self.X = gains.X
+        self.start_time = start_time
+        self.t = start_time
+        self.inputs = [float(x) for x in inputs]
+        self.coefficients: tuple[float, float, float, float] | None = None
+        self.z: tuple[float, float] = (0.0, 0.0)
+        self.last_step: tuple[tuple[float, float, float], float, tuple[float, float], float] | None = None
+        self._outputs: tuple[float, float, float, float, float] | None = None
+        self._z_now: tuple[float, float] = (0.0, 0.0)
+
+    def set_input(self, index: int, value: float) -> None:
+        """Set input ``index`` (0 ``theta_w``, 1 ``omega_w``, 2 ``theta_b``, 3 ``omega_b``).
+
+        Parameters
+        ----------
+        index : int
+            Input position.
+        value : float
+            New value, in rad or rad/s.
+        """
+        self.inputs[index] = value
+        self._outputs = None
+
+    def outputs(self) -> tuple[float, float, float, float, float]:
+        """Outputs at the current time from the current inputs.
+
+        Returns
+        -------
+        tuple of float
+            ``(u [N.m], S [rad/s], tau_d1_hat [N.m], tau_d2_hat [N.m], v [rad])``.
+        """
+        if self._outputs is None:
+            self._outputs = self._evaluate()
+        return self._outputs
+
+    def _evaluate(self) -> tuple[float, float, float, float, float]:
+        _, omega_w, theta_b, omega_b = self.inputs
+        g = self.gains
+        if self.coefficients is None:
+            coefficients = cubic_coefficients(theta_b, omega_b, g.Tf)
+            z = initial_observer_state(self.X, omega_w, omega_b)
+        else:
+            coefficients = self.coefficients
+            if self.last_step is None:
+                z = self.z
+            else:
+                sample0, u0, z0, h = self.last_step
+                z = observer_trapezoid_step(self.k_hat, self.X, sample0, (theta_b, omega_w, omega_b), u0, z0, h)
+        self._z_now = z
+        reference = reference_trajectory(self.t - self.start_time, coefficients, g.Tf)
+        tau_hat = disturbance_estimate(self.X, z, omega_w, omega_b)
+        u, S = tsmc_ndo_torque(self.k_hat, theta_b, omega_b, reference, tau_hat, g.c, g.gamma, g.d1, g.d2, g.phi)
+        return (u, S, tau_hat[0], tau_hat[1], reference[0])
+
+    def step(self, t: float, h: float) -> None:
+        """Move from the communication point ``t`` to ``t + h``.
+
+        Parameters
+        ----------
+        t : float
+            Current communication point [s].
+        h : float
+            Communication step [s], > 0.
+        """
+        u = self.outputs()[0]
+        if self.coefficients is None:
+            _, _, theta_b, omega_b = self.inputs
+            self.coefficients = cubic_coefficients(theta_b, omega_b, self.gains.Tf)
+        self.z = self._z_now
+        _, omega_w, theta_b, omega_b = self.inputs
+        self.last_step = ((theta_b, omega_w, omega_b), u, self.z, h)
+        self.t = t + h
+        self._outputs = None

@@ -1,0 +1,1 @@
+"""pythonfmu adapters of the MWIP FMUs: thin facades over :mod:`mwip.core.components`."""

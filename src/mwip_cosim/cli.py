@@ -1,0 +1,286 @@
+"""The ``mwip-cosim`` command line: a thin shell over the library functions.
+
+Exit codes: 0 success, 1 a run or check failed, 2 usage error, 130 interrupted.
+Errors are printed as one line on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from . import __version__
+
+
+class _Progress:
+    """Prints the fraction done to stderr: in place on a terminal, every 10 % otherwise."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.tty = sys.stderr.isatty()
+        self.next_decile = 0.1
+        self.start = time.perf_counter()
+
+    def __call__(self, fraction: float) -> None:
+        if self.tty:
+            print(f"\r{self.label}: {fraction:6.1%}", end="", file=sys.stderr, flush=True)
+            if fraction >= 1.0:
+                print(f" ({time.perf_counter() - self.start:.1f} s)", file=sys.stderr)
+        elif fraction + 1e-12 >= self.next_decile:
+            print(f"{self.label}: {fraction:.0%} ({time.perf_counter() - self.start:.1f} s)", file=sys.stderr)
+            self.next_decile += 0.1
+
+
+def _parse_set(items: list[str]) -> dict[str, str]:
+    parameters = {}
+    for item in items:
+        ref, eq, value = item.partition("=")
+        if not eq or "." not in ref or not value:
+            raise argparse.ArgumentTypeError(f"--set {item!r}: expected instance.variable=value, e.g. plant.mb=300")
+        parameters[ref.strip()] = value.strip()
+    return parameters
+
+
+def cmd_build(out: str, model: list[str] | None = None) -> int:
+    """``mwip-cosim build``: build and validate the FMUs (see :func:`mwip_cosim.build.build_fmus`).
+
+    Parameters
+    ----------
+    out : str
+        Output directory.
+    model : list of str, optional
+        Build only these FMUs.
+
+    Returns
+    -------
+    int
+        Exit code.
+    """
+    from .build import build_fmus
+
+    build_fmus(out, model)
+    return 0
+
+
+def cmd_validate(fmus: str) -> int:
+    """``mwip-cosim validate``: run fmpy's validator on every FMU in a directory.
+
+    Parameters
+    ----------
+    fmus : str
+        FMU directory.
+
+    Returns
+    -------
+    int
+        0 if no FMU has a problem, else 1.
+    """
+    from .build import validate
+
+    paths = sorted(Path(fmus).glob("*.fmu"))
+    if not paths:
+        raise FileNotFoundError(f"no FMU in {fmus} (build them with `python build_fmus.py --out {fmus}`)")
+    failed = 0
+    for path in paths:
+        problems = validate(path)
+        print(f"{path.name}: {'no problems' if not problems else f'{len(problems)} problem(s)'}")
+        for problem in problems:
+            print(f"  {problem}")
+        failed += bool(problems)
+    return 1 if failed else 0
+
+
+def cmd_simulate(
+    fmus: str,
+    controller: str,
+    stop_time: float,
+    step: float,
+    set: list[str],  # noqa: A002 - mirrors --set
+    output: str,
+    algorithm: str,
+    quiet: bool,
+) -> int:
+    """``mwip-cosim simulate``: co-simulate the closed loop (see :func:`mwip_cosim.scenario.simulate_closed_loop`).
+
+    Parameters
+    ----------
+    fmus : str
+        FMU directory.
+    controller : str
+        Controller name.
+    stop_time : float
+        End time [s].
+    step : float
+        Communication step [s].
+    set : list of str
+        ``instance.variable=value`` items.
+    output : str
+        CSV file.
+    algorithm : str
+        ``gauss-seidel`` or ``jacobi``.
+    quiet : bool
+        No progress output.
+
+    Returns
+    -------
+    int
+        Exit code.
+    """
+    from .metrics import late_max_abs
+    from .scenario import simulate_closed_loop
+
+    parameters = _parse_set(set)
+    progress = None if quiet else _Progress(f"simulate {controller}, h = {step:g} s")
+    result = simulate_closed_loop(
+        fmus,
+        controller,
+        stop_time=stop_time,
+        step=step,
+        parameters=parameters,
+        algorithm=algorithm,
+        progress=progress,
+        output=output,
+    )
+    t = result["time"]
+    if not result.completed:
+        print(f"mwip-cosim: error: {result.message} (partial result, {len(t)} rows, in {output})", file=sys.stderr)
+        return 130 if result.message.startswith("interrupted") else 1
+    fallen = result["plant.fallen"]
+    fall = f"fell at t = {t[fallen.argmax()]:.4g} s" if fallen[-1] else "did not fall"
+    late = late_max_abs(t, result["plant.theta_b"])
+    late = f"max|theta_b| over t >= 5 s = {late:.3e} rad" if late == late else "run shorter than 5 s"
+    print(
+        f"{controller}: {len(t) - 1} steps of {step:g} s in {result.wall_time:.2f} s wall; {late}; body {fall}; "
+        f"wrote {output}"
+    )
+    return 0
+
+
+def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool) -> int:
+    """``mwip-cosim paper``: the paper's scenario into ``reports/paper`` (see :func:`mwip_cosim.paper.run_paper`).
+
+    Parameters
+    ----------
+    out : str
+        Output directory.
+    fmus : str
+        FMU directory (built there if missing or stale).
+    step : float
+        Communication step [s].
+    stop_time : float
+        End time [s].
+    quiet : bool
+        No progress output.
+
+    Returns
+    -------
+    int
+        Exit code.
+    """
+    from .paper import run_paper
+
+    progress = None if quiet else _Progress("paper scenario, TSMC-NDO")
+    summary = run_paper(out, fmus, step=step, stop_time=stop_time, progress=progress, quiet=quiet)
+    m = summary["metrics"]
+    print(
+        f"paper scenario: max|theta_b| over t >= 5 s = {m['late_max_abs_theta_b']:.3e} rad "
+        f"(continuous-time reference {m['late_max_abs_theta_b_reference']:.3e}, "
+        f"ratio {m['late_ratio_to_reference']:.2f}); "
+        f"wrote {out}/: {', '.join(summary['files'])}"
+    )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``mwip-cosim``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser, one subparser per subcommand.
+    """
+    from .scenario import CONTROLLERS, PAPER_STEP, PAPER_STOP_TIME
+
+    parser = argparse.ArgumentParser(
+        prog="mwip-cosim",
+        description="Co-simulation of the MWIP FMUs (Ri et al., Math. Probl. Eng. 2014, 284216).",
+    )
+    parser.add_argument("-V", "--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(title="commands", metavar="COMMAND")
+
+    p = sub.add_parser("build", help="build and validate every FMU")
+    p.add_argument("--out", default="build/fmus", help="output directory (default build/fmus)")
+    p.add_argument("--model", action="append", help="build only this FMU (repeatable)")
+    p.set_defaults(execute=cmd_build)
+
+    p = sub.add_parser("validate", help="run fmpy's validator on the FMUs of a directory")
+    p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
+    p.set_defaults(execute=cmd_validate)
+
+    p = sub.add_parser("simulate", help="co-simulate the plant FMU with a controller FMU")
+    p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
+    p.add_argument("--controller", default="tsmc-ndo", choices=sorted(CONTROLLERS), help="controller FMU")
+    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default 30)")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="INSTANCE.VAR=VALUE",
+        help="start value of a parameter or input, e.g. plant.mb=300 or controller.phi=0.1 (repeatable)",
+    )
+    p.add_argument("--output", default="reports/simulate.csv", help="CSV result file (default reports/simulate.csv)")
+    p.add_argument("--algorithm", default="gauss-seidel", choices=["gauss-seidel", "jacobi"], help="exchange scheme")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(execute=cmd_simulate)
+
+    p = sub.add_parser("paper", help="the paper's scenario: trajectory, figures and summary into reports/paper")
+    p.add_argument("--out", default="reports/paper", help="output directory (default reports/paper)")
+    p.add_argument("--fmus", default="build/fmus", help="FMU directory; built there if missing or stale")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
+    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default 30)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(execute=cmd_paper)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``mwip-cosim`` console script.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments; ``sys.argv[1:]`` by default.
+
+    Returns
+    -------
+    int
+        The exit code.
+    """
+    from .build import BuildError
+    from .master import CosimError
+
+    parser = build_parser()
+    args = vars(parser.parse_args(argv))
+    execute = args.pop("execute", None)
+    if execute is None:
+        parser.print_help()
+        return 2
+    try:
+        return execute(**args)
+    except argparse.ArgumentTypeError as exc:
+        parser.print_usage(sys.stderr)
+        print(f"mwip-cosim: error: {exc}", file=sys.stderr)
+        return 2
+    except (CosimError, BuildError, FileNotFoundError, ValueError) as exc:
+        print(f"mwip-cosim: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("mwip-cosim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,87 @@
+"""The closed loop stepped in-process, without FMI: the same core objects the FMUs run.
+
+It follows the master's Gauss-Seidel semantics exactly (plant outputs at
+``t_k`` into the controller, its ``u`` back, then both step over
+``[t_k, t_k + h)``), so a co-simulation of the FMUs reproduces it bit for bit.
+It is the floor of what the FMI layer costs, and a check that the FMUs run
+nothing but :mod:`mwip.core`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mwip.core import NOMINAL, PAPER_DISTURBANCE, PAPER_INITIAL_STATE, TRUE, TSMC_NDO_GAINS, MwipParams, TsmcNdoGains
+from mwip.core.components import PlantModel, TsmcNdoController
+
+#: Columns of :func:`simulate_inprocess`, named as in the co-simulation CSV.
+COLUMNS = (
+    "time",
+    "plant.theta_w",
+    "plant.omega_w",
+    "plant.theta_b",
+    "plant.omega_b",
+    "controller.u",
+    "controller.S",
+    "controller.tau_d1_hat",
+    "controller.tau_d2_hat",
+    "controller.v",
+)
+
+
+def simulate_inprocess(
+    step: float,
+    stop_time: float,
+    plant: MwipParams = TRUE,
+    nominal: MwipParams = NOMINAL,
+    gains: TsmcNdoGains = TSMC_NDO_GAINS,
+    initial_state: tuple[float, float, float, float] = PAPER_INITIAL_STATE,
+    disturbance: tuple[float, float, float] = PAPER_DISTURBANCE,
+    max_substep: float = 1e-3,
+    start_time: float = 0.0,
+) -> np.ndarray:
+    """Step the plant and the TSMC-NDO in-process with sample-and-hold coupling.
+
+    Parameters
+    ----------
+    step : float
+        Communication step ``h`` [s].
+    stop_time : float
+        End time [s]; ``stop_time - start_time`` must be a whole number of steps.
+    plant : MwipParams, optional
+        True parameters.
+    nominal : MwipParams, optional
+        Nominal parameters of the controller.
+    gains : TsmcNdoGains, optional
+        Table 3 design parameters.
+    initial_state : tuple of float, optional
+        ``(theta_w, omega_w, theta_b, omega_b)`` at the start.
+    disturbance : tuple of float, optional
+        ``(amplitude, omega, phase)`` of eq. (31).
+    max_substep : float, optional
+        The plant's largest RK4 substep [s].
+    start_time : float, optional
+        Start time [s].
+
+    Returns
+    -------
+    numpy.ndarray
+        One row per ``t_k = start_time + k h``, columns :data:`COLUMNS`.
+    """
+    n = round((stop_time - start_time) / step)
+    model = PlantModel(plant, initial_state, disturbance, max_substep)
+    controller = TsmcNdoController(nominal, gains, start_time=start_time, inputs=initial_state)
+    out = np.empty((n + 1, len(COLUMNS)))
+    for k in range(n + 1):
+        t = start_time + k * step
+        for i, x in enumerate(model.state):
+            controller.set_input(i, x)
+        y = controller.outputs()
+        out[k, 0] = t
+        out[k, 1:5] = model.state
+        out[k, 5:] = y
+        if k == n:
+            break
+        model.step(t, step, y[0])
+        controller.step(t, step)
+    return out

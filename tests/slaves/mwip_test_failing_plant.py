@@ -1,0 +1,48 @@
+"""A test FMU with the plant's interface whose doStep fails from ``fail_time`` on.
+
+The master is generic; this FMU checks that it stops on a failed step, says
+which FMU failed and when, and keeps the rows recorded before.
+"""
+
+import ctypes
+
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
+
+# pythonfmu 0.7 releases this module's namespace once too often per instantiation;
+# see ENTRY_SCRIPT in mwip_cosim/build.py.
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
+
+
+class FailingPlant(Fmi2Slave):
+    """Holds its outputs at zero; doStep returns Discard (False) once t >= fail_time."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u = 0.0
+        self.fail_time = 0.5
+        self.theta_w = self.omega_w = self.theta_b = self.omega_b = 0.0
+        self.register_variable(Real("u", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous))
+        self.register_variable(Real("fail_time", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
+        for name in ("theta_w", "omega_w", "theta_b", "omega_b"):
+            self.register_variable(
+                Real(
+                    name,
+                    causality=Fmi2Causality.output,
+                    variability=Fmi2Variability.continuous,
+                    initial=Fmi2Initial.exact,
+                )
+            )
+
+    def to_xml(self, model_options=None):
+        """Declare that no output depends on the input at the same instant (no feedthrough)."""
+        root = super().to_xml(model_options or {})
+        for unknown in root.find("ModelStructure/Outputs"):
+            unknown.set("dependencies", "")
+        return root
+
+    def do_step(self, current_time, step_size):
+        if current_time + 0.5 * step_size >= self.fail_time:
+            self.log(f"planted failure at t = {current_time}", Fmi2Status.error)
+            return False
+        return True

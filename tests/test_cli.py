@@ -1,0 +1,95 @@
+"""The installed command line, run in subprocesses as a user would."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.integration
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "mwip_cosim.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
+
+
+def test_simulate_writes_every_output(fmus, tmp_path):
+    out = tmp_path / "r.csv"
+    p = run("simulate", "--fmus", str(fmus), "--stop-time", "0.5", "--output", str(out), "--set", "controller.phi=0.1")
+    assert p.returncode == 0, p.stderr
+    header = out.read_text().splitlines()[0].split(",")
+    assert header == [
+        "time",
+        *(f"plant.{n}" for n in ("theta_w", "omega_w", "theta_b", "omega_b", "fallen")),
+        *(f"controller.{n}" for n in ("u", "S", "tau_d1_hat", "tau_d2_hat", "v")),
+    ]
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert data.shape == (501, 11)
+    assert "wrote" in p.stdout and "did not fall" in p.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "text"),
+    [
+        (("--set", "plant.mb=-3"), 1, "parameter mb = -3.0 must be > 0"),
+        (("--set", "plant.mb"), 2, "expected instance.variable=value"),
+        (("--set", "ctrl.phi=1"), 1, "no instance 'ctrl'"),
+        (("--step", "-1"), 1, "step size must be a positive"),
+        (("--controller", "pid"), 2, "invalid choice"),
+    ],
+)
+def test_errors_are_one_line_and_nonzero(fmus, tmp_path, args, code, text):
+    p = run("simulate", "--fmus", str(fmus), "--stop-time", "0.1", "--output", str(tmp_path / "x.csv"), "-q", *args)
+    assert p.returncode == code
+    assert text in p.stderr
+    if code == 1:
+        assert len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+def test_missing_fmus_directory(tmp_path):
+    p = run("simulate", "--fmus", str(tmp_path / "none"), "-q")
+    assert p.returncode == 1
+    assert "not found (build it with `python build_fmus.py`)" in p.stderr
+
+
+def test_build_fmus_script_from_the_tree(tmp_path):
+    """`python build_fmus.py --out DIR` builds and validates every FMU."""
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "build_fmus.py"), "--out", str(tmp_path)], capture_output=True, text=True
+    )
+    assert p.returncode == 0, p.stderr
+    assert sorted(f.name for f in tmp_path.glob("*.fmu")) == ["MwipPlant.fmu", "TsmcNdoController.fmu"]
+    assert p.stdout.count("fmpy validate: no problems") == 2
+
+
+def test_validate_command(fmus):
+    p = run("validate", "--fmus", str(fmus))
+    assert p.returncode == 0
+    assert "MwipPlant.fmu: no problems" in p.stdout
+
+
+@pytest.mark.parametrize("model", ["MwipPlant", "TsmcNdoController"])
+def test_fmpy_simulate_each_fmu_alone(fmus, tmp_path, model):
+    """`fmpy simulate X.fmu --output-file r.csv` with the defaults gives a meaningful result."""
+    out = tmp_path / f"{model}.csv"
+    p = subprocess.run(
+        [sys.executable, "-m", "fmpy.cli", "simulate", str(fmus / f"{model}.fmu"), "--output-file", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 0, p.stderr
+    lines = out.read_text().splitlines()
+    names = [n.strip('"') for n in lines[0].split(",")]
+    last = dict(zip(names, lines[-1].split(",")))
+    assert float(last["time"]) == 30.0
+    if model == "MwipPlant":
+        assert last["fallen"] == "True" and abs(float(last["theta_b"])) == pytest.approx(np.pi / 2)
+    else:
+        first = dict(zip(names, lines[1].split(",")))
+        assert float(first["u"]) == pytest.approx(-83.268, abs=1e-3)

@@ -1,0 +1,50 @@
+"""The FMUs survive what crashes stock pythonfmu 0.7 FMUs: many instances, invalid parameters, GC.
+
+Run in a subprocess, so that a crash fails this test instead of killing the suite.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+pytestmark = pytest.mark.integration
+
+SCRIPT = textwrap.dedent(
+    """
+    import gc, sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    logs = []
+    fmus = sys.argv[1]
+    for model in ("MwipPlant", "TsmcNdoController"):
+        path = f"{fmus}/{model}.fmu"
+        md = read_model_description(path)
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        for i in range(30):
+            fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=model, instanceName=f"i{i}")
+            fmu.instantiate()
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            if i % 3 == 1:
+                fmu.setReal([vr["mb"]], [-1.0])  # invalid: logged, then doStep is refused
+            fmu.exitInitializationMode()
+            status = fmu._functions["fmi2DoStep"](fmu.component, 0.0, 1e-3, 1)
+            assert status == (2 if i % 3 == 1 else 0), (model, i, status)
+            fmu.getReal(list(vr.values())[:3])
+            fmu.terminate()
+            fmu.freeInstance()
+            gc.collect()
+    print("survived")
+    """
+)
+
+
+def test_many_instances_and_invalid_parameters_do_not_crash(fmus):
+    p = subprocess.run([sys.executable, "-c", SCRIPT, str(fmus)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "survived" in p.stdout
