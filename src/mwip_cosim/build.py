@@ -251,3 +251,28 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     return 0
+
+
+def variables_markdown(path: str | Path) -> str:
+    """A Markdown table of an FMU's variables: name, causality, variability, start, unit, description.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The FMU.
+
+    Returns
+    -------
+    str
+        The table, one row per variable in model-description order.
+    """
+    from fmpy import read_model_description
+
+    md = read_model_description(str(path))
+    rows = ["| name | causality | variability | start | unit | description |", "|---|---|---|---|---|---|"]
+    for v in md.modelVariables:
+        description = v.description.replace("|", "\\|")
+        if v.unit and description.endswith(f" [{v.unit}]"):
+            description = description[: -len(v.unit) - 3]
+        rows.append(f"| `{v.name}` | {v.causality} | {v.variability} | {v.start} | {v.unit or ''} | {description} |")
+    return "\n".join(rows)
