@@ -59,3 +59,14 @@ CORE_FUNCTIONS = sorted(n for n in OBJECTS if n.startswith("mwip.core.") and ins
 def test_core_functions_cite_an_equation(name):
     doc = inspect.getdoc(OBJECTS[name]).lower()
     assert "eq." in doc or "eqs." in doc
+
+
+FUNCTIONS = sorted(n for n, obj in OBJECTS.items() if inspect.isfunction(obj))
+
+
+@pytest.mark.parametrize("name", FUNCTIONS)
+def test_public_functions_have_type_hints(name):
+    sig = inspect.signature(OBJECTS[name])
+    missing = [p.name for p in sig.parameters.values() if p.annotation is inspect.Parameter.empty]
+    assert not missing, f"{name}: parameters without a type hint: {missing}"
+    assert sig.return_annotation is not inspect.Signature.empty, f"{name}: no return type hint"

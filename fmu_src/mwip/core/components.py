@@ -101,12 +101,15 @@ class TsmcNdoController:
     for ``[t_k, t_k + h)`` computed from them, with eqs. (13), (23), (25),
     (32) and (34). :meth:`step` then moves to ``t_k + h``.
 
-    The observer state ``z`` of eq. (16) is integrated by the trapezoidal
-    rule over each step, :func:`~.observer.observer_trapezoid_step`. The
-    step's end sample is the next input: ``z(t_k+1)`` is computed when the
-    outputs at ``t_k+1`` are needed, always from the saved ``z(t_k)``, so the
-    correction is made exactly once per step however often the outputs are
-    read and however often the inputs are set again.
+    The observer state ``z`` of eq. (16) is integrated over each step by the
+    trapezoidal rule, :func:`~.observer.observer_trapezoid_step`, a
+    predictor-corrector on the samples that bound the step. :meth:`step`
+    saves ``z(t_k)``, the sample at ``t_k`` and the torque held over the
+    step; until the next sample arrives, the end of the step is predicted
+    with the held sample. When the inputs of ``t_k+1`` are set, ``z(t_k+1)``
+    is recomputed from the saved ``z(t_k)`` with them, so the correction is
+    made exactly once per step, however often the outputs are read and
+    however often the inputs are set again.
 
     Until the first :meth:`step`, the cubic of eq. (33) and the initial
     observer state (``tau_d_hat(0) = 0``) follow the current inputs: they are
