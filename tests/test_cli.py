@@ -93,3 +93,17 @@ def test_fmpy_simulate_each_fmu_alone(fmus, tmp_path, model):
     else:
         first = dict(zip(names, lines[1].split(",")))
         assert float(first["u"]) == pytest.approx(-83.268, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "text"),
+    [
+        (("--X", "1,2"), 2, "expected four numbers c1,c2,c3,c4"),
+        (("--box", "mb=5:1"), 1, "need 0 < low <= high"),
+        (("--profile", "huge"), 2, "invalid choice"),
+    ],
+)
+def test_verify_rejects_bad_arguments(tmp_path, args, code, text):
+    p = run("verify", "--out", str(tmp_path), "-q", *args)
+    assert p.returncode == code
+    assert text in p.stderr

@@ -11,10 +11,11 @@ from numpydoc.docscrape import ClassDoc, FunctionDoc
 
 import mwip
 import mwip_cosim
+import verification
 
 
 def public_objects():
-    for package in (mwip, mwip_cosim):
+    for package in (mwip, mwip_cosim, verification):
         for info in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
             module = importlib.import_module(info.name)
             for name, obj in vars(module).items():

@@ -193,6 +193,66 @@ def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool) -
     return 0
 
 
+def _parse_X(items: list[str]) -> list[tuple[float, float, float, float]]:
+    out = []
+    for item in items:
+        try:
+            values = tuple(float(v) for v in item.split(","))
+        except ValueError:
+            values = ()
+        if len(values) != 4:
+            raise argparse.ArgumentTypeError(f"--X {item!r}: expected four numbers c1,c2,c3,c4")
+        out.append(values)
+    return out
+
+
+def cmd_verify(out: str, profile: str | None, seed: int, box: str, X: list[str], fmus: str, quiet: bool) -> int:
+    """``mwip-cosim verify``: a verdict on every claim of the paper (see :func:`verification.verify`).
+
+    Parameters
+    ----------
+    out : str
+        Output directory.
+    profile : str or None
+        ``ci`` or ``thorough`` (default: ``$MWIP_VERIFY_PROFILE`` or ``ci``).
+    seed : int
+        Seed of hypothesis and of the random simulations.
+    box : str
+        Body-parameter box, ``"mb=150:400,l=0.2:0.4"``; empty for the default.
+    X : list of str
+        Extra observer gains ``c1,c2,c3,c4`` to certify.
+    fmus : str
+        FMU directory (built there if missing or stale).
+    quiet : bool
+        No progress lines.
+
+    Returns
+    -------
+    int
+        0 when the verification ran (whatever the verdicts), 1 on an error.
+    """
+    from verification import verify
+    from verification.box import UncertaintyBox
+    from verification.runner import verdict_table
+
+    progress = None if quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    summary = verify(
+        out,
+        profile=profile,
+        seed=seed,
+        box=UncertaintyBox.parse(box) if box else None,
+        fmus_dir=fmus,
+        user_X=_parse_X(X),
+        progress=progress,
+    )
+    print(verdict_table(summary))
+    print(
+        f"profile {summary['profile']}, seed {summary['seed']}; "
+        f"wrote {out}/: summary.json, report.md, report.html, junit.xml"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``mwip-cosim``.
 
@@ -243,6 +303,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default 30)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(execute=cmd_paper)
+
+    p = sub.add_parser("verify", help="a machine verdict, with evidence, on every claim of the paper")
+    p.add_argument("--out", default="reports/verification", help="output directory (default reports/verification)")
+    p.add_argument("--profile", choices=["ci", "thorough"], default=None, help="hypothesis effort (default ci)")
+    p.add_argument("--seed", type=int, default=20141, help="seed of hypothesis and of the random simulations")
+    p.add_argument("--box", default="", help="body-parameter box, e.g. mb=150:400,Ib=40:80,l=0.2:0.4")
+    p.add_argument("--X", action="append", default=[], metavar="C1,C2,C3,C4", help="also certify this observer gain")
+    p.add_argument("--fmus", default="build/fmus", help="FMU directory; built there if missing or stale")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(execute=cmd_verify)
     return parser
 
 

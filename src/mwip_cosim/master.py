@@ -26,14 +26,15 @@ from __future__ import annotations
 
 import ctypes
 import math
-import os
-import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import IO
 
 import numpy as np
+
+from .atomic import atomic_write
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 # pythonfmu 0.7's runtime may call the logger of an instance other than the one logging;
@@ -175,21 +176,12 @@ def write_csv(path: str | Path, names: Sequence[str], data: np.ndarray) -> Path:
     pathlib.Path
         The written file.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(",".join(names) + "\n")
-            np.savetxt(f, data, delimiter=",", fmt="%.17g")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+
+    def write(f: IO[str]) -> None:
+        f.write(",".join(names) + "\n")
+        np.savetxt(f, data, delimiter=",", fmt="%.17g")
+
+    return atomic_write(path, write)
 
 
 class _Instance:

@@ -228,3 +228,35 @@ def observer_trapezoid_step(
     a, b, c, d = 1.0 + half * L1[0], half * L1[1], half * L1[2], 1.0 + half * L1[3]
     det = a * d - b * c
     return ((d * r1 - b * r2) / det, (a * r2 - c * r1) / det)
+
+
+def lumped_disturbance(
+    k_hat: Inertia, theta_b: float, omega_b: float, alpha_w: float, alpha_b: float, u: float
+) -> tuple[float, float]:
+    """The lumped disturbance ``tau_d = M^(q) q'' + N^(q, q') - tau`` that eq. (8) of [1]_ defines.
+
+    Given the true accelerations ``q''`` (eq. 4 with the true parameters),
+    this is the disturbance that the observer estimates: eq. (7) written
+    through eq. (8), so no ``Delta M`` or ``Delta N`` is needed.
+
+    Parameters
+    ----------
+    k_hat : Inertia
+        Nominal lumped constants.
+    theta_b : float
+        Body inclination [rad].
+    omega_b : float
+        Body angular velocity [rad/s].
+    alpha_w, alpha_b : float
+        True accelerations [rad/s2].
+    u : float
+        Motor torque, ``tau = (u, 0)`` [N.m].
+
+    Returns
+    -------
+    tuple of float
+        ``(tau_d1, tau_d2)`` [N.m].
+    """
+    m11, m12, m21, m22 = mass_matrix(k_hat, math.cos(theta_b))
+    n1, n2 = nonlinear_terms(k_hat, math.sin(theta_b), omega_b)
+    return (m11 * alpha_w + m12 * alpha_b + n1 - u, m21 * alpha_w + m22 * alpha_b + n2)

@@ -1,0 +1,198 @@
+"""The verifier itself: it catches planted defects, and the claims that are theorems come out as holding."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from xml.etree import ElementTree
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+import mwip.core as core
+from mwip.core import NOMINAL, TRUE, TSMC_NDO_GAINS, inertia, observer_gain
+from verification import CLAIM_IDS
+from verification.box import UncertaintyBox
+from verification.lmi import BAD_X, PAPER_X, certify
+from verification.lyapunov import claim_lyapunov_decrease
+from verification.profiles import PROFILES, Profile
+
+QUICK = Profile("quick", max_examples=150, simulations=2)
+BOX = UncertaintyBox.default()
+
+
+@pytest.fixture(scope="session")
+def summary(fmus, tmp_path_factory):
+    """One full `verify` run with the ci profile."""
+    from verification import verify
+
+    out = tmp_path_factory.mktemp("verification")
+    result = verify(out, profile="ci", fmus_dir=fmus)
+    return out, result
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_summary_has_every_claim_with_its_fields(summary):
+    out, result = summary
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk == json.loads(json.dumps(result))
+    assert set(on_disk) >= {"claims", "profile", "seed", "versions"}
+    assert [c["id"] for c in on_disk["claims"]] == list(CLAIM_IDS)
+    for c in on_disk["claims"]:
+        assert set(c) == {"id", "statement", "equation", "verdict", "domain", "examples", "evidence", "counterexample"}
+        assert c["verdict"] in ("holds", "fails", "holds-on-domain")
+        assert c["evidence"], c["id"]
+        if c["verdict"] == "fails":
+            assert c["counterexample"] is not None, c["id"]
+    a1 = next(c for c in on_disk["claims"] if c["id"] == "assumption1_paper_scenario")
+    sup = a1["evidence"]["sup_abs_tau_tilde"]
+    assert len(sup) == 2 and all(isinstance(x, float) and x >= 0 for x in sup)
+    assert (a1["verdict"] == "holds") == (sup[0] <= 1.0 and sup[1] <= 1.0)
+    for name in ("report.md", "report.html", "S.png", "tau_tilde.png", "reaching_time.png", "lmi_rate.png"):
+        assert (out / name).stat().st_size > 0, name
+    suite = ElementTree.parse(out / "junit.xml").getroot()
+    assert suite.get("tests") == str(len(CLAIM_IDS))
+    fails = [c["id"] for c in on_disk["claims"] if c["verdict"] == "fails"]
+    assert sorted(tc.get("name") for tc in suite if tc.find("failure") is not None) == sorted(fails)
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_theorems_come_out_as_holding(summary):
+    """A > 0 is proven, (29) is an algebraic identity under Assumption 1, X = 2000 I has a certificate."""
+    verdicts = {c["id"]: c["verdict"] for c in summary[1]["claims"]}
+    assert verdicts["A_positive"] == "holds"
+    assert verdicts["lyapunov_decrease"] == "holds"
+    assert verdicts["observer_lmi"] == "holds"
+
+
+def test_planted_sign_flip_in_the_law_is_caught():
+    def flipped(k_hat, theta_b, omega_b, ref, tau_hat, c, gamma, d1, d2, phi):
+        u, S = core.tsmc_ndo_torque(k_hat, theta_b, omega_b, ref, tau_hat, c, gamma, d1, d2, phi)
+        _, D2, _ = core.nominal_body_dynamics(k_hat, theta_b, omega_b)
+        k = core.switching_gain(k_hat.m11, D2, gamma, d1, d2)
+        return u - 2.0 * k * core.switching(S, phi) / D2, S  # + k sw(S) becomes - k sw(S)
+
+    claim = claim_lyapunov_decrease(BOX, QUICK, 1, law=flipped)
+    assert claim.verdict == "fails"
+    assert claim.counterexample["A_S_Sdot"] > claim.counterexample["bound"]
+
+
+@pytest.mark.parametrize("gamma", [0.0, -1.0])
+def test_planted_nonpositive_gamma_is_caught(gamma):
+    claim = claim_lyapunov_decrease(BOX, QUICK, 1, gains=dataclasses.replace(TSMC_NDO_GAINS, gamma=gamma))
+    assert claim.verdict == "fails"
+
+
+def test_planted_too_weak_gain_is_caught():
+    """d1 = d2 = 0 in k (26) while the drawn error still fills Assumption 1's box of the real law: caught."""
+
+    def weak(k_hat, theta_b, omega_b, ref, tau_hat, c, gamma, d1, d2, phi):
+        return core.tsmc_ndo_torque(k_hat, theta_b, omega_b, ref, tau_hat, c, gamma, 0.0, 0.0, phi)
+
+    assert claim_lyapunov_decrease(BOX, QUICK, 1, law=weak).verdict == "fails"
+
+
+def test_real_law_holds_in_the_quick_profile():
+    assert claim_lyapunov_decrease(BOX, QUICK, 1).verdict == "holds"
+
+
+def test_bad_observer_gain_gets_no_certificate():
+    """c1 = c4 = 0, c2 = c3 = 2000 meets (15) but the error dynamics are unstable: no certificate."""
+    cert = certify(BAD_X, math.pi / 2)
+    assert not cert.certified and "no certificate" in cert.message
+    L = np.array(observer_gain(inertia(NOMINAL), BAD_X, 1.0)).reshape(2, 2)
+    assert np.linalg.eigvals(-L).real.max() > 0  # independently: -X M^-1 has an unstable eigenvalue
+
+
+def test_paper_gain_certificate_residual():
+    """P L + L^T P - 2 alpha P is PSD on the domain (checked here independently of the solver)."""
+    cert = certify(PAPER_X, math.pi)
+    assert cert.certified and cert.alpha > 0
+    P = np.array(cert.P)
+    assert np.linalg.eigvalsh(P).min() > 0
+    for theta in np.linspace(-math.pi, math.pi, 97):
+        L = np.array(observer_gain(inertia(NOMINAL), PAPER_X, math.cos(theta))).reshape(2, 2)
+        Q = P @ L + L.T @ P - 2 * cert.alpha * P
+        assert np.linalg.eigvalsh(Q).min() >= -1e-6 * np.linalg.norm(P, 2)
+    # no certificate can beat the slowest eigenvalue of L
+    slowest = min(
+        np.linalg.eigvals(np.array(observer_gain(inertia(NOMINAL), PAPER_X, math.cos(th))).reshape(2, 2)).real.min()
+        for th in np.linspace(-math.pi, math.pi, 97)
+    )
+    assert cert.alpha <= slowest * (1 + 1e-6)
+
+
+def test_wrong_observer_gain_fails_the_convergence_check():
+    from verification.simulation import claim_observer_convergence, paper_run
+
+    paper = paper_run(t_end=2.0)
+    cert = certify(PAPER_X, math.pi)
+    good = claim_observer_convergence(cert, QUICK, 3, paper)
+    wrong = dataclasses.replace(TSMC_NDO_GAINS, c1=200.0, c4=200.0)  # the observer runs 10x slower than certified
+    bad = claim_observer_convergence(cert, QUICK, 3, paper, gains=wrong)
+    assert good.verdict == "holds"
+    assert bad.verdict == "fails" and bad.counterexample is not None
+
+
+def test_planted_observer_sign_error_is_caught(monkeypatch):
+    import mwip_cosim.reference as reference
+    from verification.simulation import claim_observer_convergence, paper_run
+
+    def flipped(*args):
+        dz = core.observer_rhs(*args)
+        return (-dz[0], -dz[1])
+
+    monkeypatch.setattr(reference, "observer_rhs", flipped)
+    paper = paper_run(t_end=0.3)
+    claim = claim_observer_convergence(certify(PAPER_X, math.pi), QUICK, 3, paper)
+    assert claim.verdict == "fails"
+
+
+def test_q_positive_counterexample_and_certified_angle():
+    """hypothesis finds Q <= 0 for the true set; the certified angle is the root of Q, found here by brentq."""
+    from verification.bounds import claim_q_positive
+
+    claim = claim_q_positive(BOX, QUICK, 1)
+    assert claim.verdict == "holds-on-domain"
+    k = inertia(TRUE)
+    root = brentq(lambda th: k.m11 + k.m12 * math.cos(th), 0.5 * math.pi, math.pi)
+    assert claim.evidence["certified_angle_true_rad"] == pytest.approx(root, rel=1e-9)
+    ce = claim.counterexample
+    assert ce["Q"] <= 0 and abs(ce["theta_b"]) >= root - 1e-9
+
+
+def test_a_positive_holds_and_its_proof_identity_is_checked():
+    from verification.bounds import a_lower_bound_identity, claim_a_positive
+
+    assert a_lower_bound_identity()
+    claim = claim_a_positive(BOX, QUICK, 1)
+    assert claim.verdict == "holds" and claim.counterexample is None
+    assert claim.evidence["D2_positive_nominal_all_theta"]
+
+
+def test_box_parsing():
+    box = UncertaintyBox.parse("mb=150:400")
+    assert box.mb == (150.0, 400.0) and box.l == UncertaintyBox.default().l
+    for bad in ("mb=400:150", "x=1:2", "mb=a:b"):
+        with pytest.raises(ValueError):
+            UncertaintyBox.parse(bad)
+
+
+def test_profiles():
+    assert PROFILES["thorough"].max_examples >= 10_000
+    assert PROFILES["ci"].max_examples < PROFILES["thorough"].max_examples
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_readme_verdict_table_is_the_computed_one(summary):
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for c in summary[1]["claims"]:
+        row = next(line for line in readme.splitlines() if line.startswith(f"| `{c['id']}` |"))
+        assert row.rstrip().endswith(f"| {c['verdict']} |"), (c["id"], c["verdict"], row)

@@ -1,0 +1,292 @@
+"""Write the verification report: summary.json, report.md, report.html, junit.xml and the figures."""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+
+from mwip_cosim.atomic import atomic_write
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    atomic_write(path, lambda f: f.write(text))
+
+
+def _json_default(x: object) -> object:
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def _clean(x: object) -> object:
+    """Replace non-finite floats by strings, so that summary.json is strict JSON."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return str(x)
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    return x
+
+
+def as_json(summary: dict) -> dict:
+    """The summary exactly as ``summary.json`` stores it: strict JSON types, non-finite floats as strings.
+
+    Parameters
+    ----------
+    summary : dict
+        Raw summary.
+
+    Returns
+    -------
+    dict
+        The JSON round trip.
+    """
+    return json.loads(json.dumps(_clean(summary), default=_json_default))
+
+
+def plot_figures(out: Path, figures: dict) -> list[str]:
+    """S(t), the observer error, reaching times against their bound, and the LMI rate over the domain.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        Directory.
+    figures : dict
+        ``paper`` (a Run), ``cosim`` (``t``, ``tilde``, ``S``), ``cases`` (reaching runs), ``lmi_curve``.
+
+    Returns
+    -------
+    list of str
+        The PNG file names.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mwip.core import TSMC_NDO_GAINS
+
+    g = TSMC_NDO_GAINS
+    names = []
+    paper, cosim = figures["paper"], figures["cosim"]
+
+    fig, ax = plt.subplots(figsize=(10, 4), constrained_layout=True)
+    ax.plot(paper.t, paper.signals["S"], lw=1.0, label="continuous-time loop")
+    ax.plot(cosim["t"], cosim["S"], "--", lw=0.8, label="co-simulation, h = 1 ms")
+    for sign in (1, -1):
+        ax.axhline(sign * g.phi, color="k", lw=0.6, ls=":")
+    ax.set(xlabel="time [s]", ylabel="S [rad/s]", title="Sliding variable S(t), paper scenario (dotted: ±φ)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.savefig(out / "S.png", dpi=110)
+    plt.close(fig)
+    names.append("S.png")
+
+    fig, ax = plt.subplots(figsize=(10, 4), constrained_layout=True)
+    ax.semilogy(cosim["t"], np.abs(cosim["tilde"][:, 0]) + 1e-12, lw=0.8, label=r"$|\tilde\tau_{d1}|$")
+    ax.semilogy(cosim["t"], np.abs(cosim["tilde"][:, 1]) + 1e-12, lw=0.8, label=r"$|\tilde\tau_{d2}|$")
+    ax.axhline(g.d1, color="k", ls=":", lw=0.8, label="d1 = d2 (Assumption 1)")
+    ax.set(xlabel="time [s]", ylabel="N·m", title="Observer error along the co-simulated paper scenario")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    fig.savefig(out / "tau_tilde.png", dpi=110)
+    plt.close(fig)
+    names.append("tau_tilde.png")
+
+    cases = figures["cases"]
+    fig, ax = plt.subplots(figsize=(10, 4.5), constrained_layout=True)
+    x = np.arange(len(cases))
+    ax.bar(x - 0.2, [c["t_reach"] or np.nan for c in cases], 0.4, label="measured")
+    ax.bar(x + 0.2, [c["bound"] for c in cases], 0.4, label=r"bound $A_{max}(|S_0|-\phi)/\gamma$")
+    ax.set_yscale("log")
+    ax.set_xticks(x, [f"{i + 1}{'' if c['assumption1_held'] else '*'}" for i, c in enumerate(cases)])
+    ax.set(ylabel="reaching time [s]", xlabel="case (* Assumption 1 violated along the run; see report)")
+    ax.set_title("Reaching time: measured against the bound from (29)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both", axis="y")
+    fig.savefig(out / "reaching_time.png", dpi=110)
+    plt.close(fig)
+    names.append("reaching_time.png")
+
+    curve = np.array(figures["lmi_curve"])
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    ax.plot(curve[:, 0], curve[:, 1], "o-")
+    ax.set(
+        xlabel=r"domain half-width $\theta_{max}$ [rad]",
+        ylabel=r"certified rate $\alpha$ [1/s]",
+        title="LMI decay rate of the observer error, X = 2000 I",
+    )
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    fig.savefig(out / "lmi_rate.png", dpi=110)
+    plt.close(fig)
+    names.append("lmi_rate.png")
+    return names
+
+
+def markdown(summary: dict, figures: list[str]) -> str:
+    """The report as Markdown.
+
+    Parameters
+    ----------
+    summary : dict
+        From :func:`verification.verify`.
+    figures : list of str
+        PNG names to show.
+
+    Returns
+    -------
+    str
+        The report.
+    """
+    lines = [
+        "# Verification of Ri et al. (2014): the paper's claims, checked",
+        "",
+        f"Profile `{summary['profile']}`, seed {summary['seed']}. Box of the body parameters: "
+        + ", ".join(f"{k} in [{v[0]:.4g}, {v[1]:.4g}]" for k, v in summary["box"].items())
+        + ".",
+        "",
+        "| claim | verdict | examples | equation | domain |",
+        "|---|---|---|---|---|",
+    ]
+    for c in summary["claims"]:
+        lines.append(f"| `{c['id']}` | **{c['verdict']}** | {c['examples']} | {c['equation']} | {c['domain']} |")
+    lines.append("")
+    for name in figures:
+        lines += [f"![{name}]({name})", ""]
+    for c in summary["claims"]:
+        lines += [
+            f"## `{c['id']}`: {c['verdict']}",
+            "",
+            f"*Claim ({c['equation']}):* {c['statement']}",
+            "",
+            f"*Domain:* {c['domain']}",
+            "",
+            "*Evidence:*",
+            "",
+            "```json",
+            json.dumps(_clean(c["evidence"]), indent=1, default=_json_default)[:6000],
+            "```",
+            "",
+        ]
+        if c["counterexample"] is not None:
+            lines += [
+                "*Counterexample:*",
+                "",
+                "```json",
+                json.dumps(_clean(c["counterexample"]), indent=1, default=_json_default),
+                "```",
+                "",
+            ]
+    lines += ["## Versions", "", "```json", json.dumps(summary["versions"], indent=1), "```", ""]
+    return "\n".join(lines)
+
+
+def html_report(summary: dict, figures: list[str]) -> str:
+    """The report as a self-standing HTML page (figures beside it).
+
+    Parameters
+    ----------
+    summary : dict
+        From :func:`verification.verify`.
+    figures : list of str
+        PNG names to show.
+
+    Returns
+    -------
+    str
+        The page.
+    """
+    color = {"holds": "#1a7f37", "fails": "#cf222e", "holds-on-domain": "#9a6700"}
+    rows = "".join(
+        f"<tr><td><code>{html.escape(c['id'])}</code></td>"
+        f"<td style='color:{color[c['verdict']]};font-weight:bold'>{c['verdict']}</td>"
+        f"<td>{c['examples']}</td><td>{html.escape(c['equation'])}</td><td>{html.escape(c['domain'])}</td></tr>"
+        for c in summary["claims"]
+    )
+    sections = "".join(
+        f"<h2 id='{c['id']}'><code>{c['id']}</code>: {c['verdict']}</h2>"
+        f"<p><em>Claim ({html.escape(c['equation'])}):</em> {html.escape(c['statement'])}</p>"
+        f"<p><em>Domain:</em> {html.escape(c['domain'])}</p>"
+        f"<details><summary>evidence</summary><pre>"
+        f"{html.escape(json.dumps(_clean(c['evidence']), indent=1, default=_json_default))}</pre></details>"
+        + (
+            f"<p><em>Counterexample:</em></p><pre>"
+            f"{html.escape(json.dumps(_clean(c['counterexample']), indent=1, default=_json_default))}</pre>"
+            if c["counterexample"] is not None
+            else ""
+        )
+        for c in summary["claims"]
+    )
+    images = "".join(f"<p><img src='{name}' alt='{name}' style='max-width:100%'></p>" for name in figures)
+    return (
+        "<!doctype html><html><head><meta charset='utf-8'><title>Verification of Ri et al. (2014)</title>"
+        "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}td,th{border:1px solid #ccc;"
+        "padding:4px;vertical-align:top}table{border-collapse:collapse}pre{background:#f6f8fa;padding:6px;"
+        "overflow:auto}</style></head><body>"
+        f"<h1>Verification of Ri et al. (2014)</h1><p>Profile <code>{summary['profile']}</code>, seed "
+        f"{summary['seed']}.</p><table><tr><th>claim</th><th>verdict</th><th>examples</th><th>equation</th>"
+        f"<th>domain</th></tr>{rows}</table>{images}{sections}</body></html>"
+    )
+
+
+def junit(summary: dict) -> str:
+    """JUnit XML: one test case per claim; a claim that fails is a ``<failure>`` (a finding).
+
+    Parameters
+    ----------
+    summary : dict
+        From :func:`verification.verify`.
+
+    Returns
+    -------
+    str
+        The XML.
+    """
+    claims = summary["claims"]
+    failures = sum(c["verdict"] == "fails" for c in claims)
+    suite = ET.Element(
+        "testsuite",
+        name="mwip-cosim.verification",
+        tests=str(len(claims)),
+        failures=str(failures),
+        errors="0",
+        time=f"{sum(summary['wall_time_s'].values()):.3f}",
+    )
+    for c in claims:
+        case = ET.SubElement(
+            suite, "testcase", classname="paper_claims", name=c["id"], time=f"{summary['wall_time_s'][c['id']]:.3f}"
+        )
+        ET.SubElement(case, "system-out").text = f"verdict: {c['verdict']}\ndomain: {c['domain']}"
+        if c["verdict"] == "fails":
+            failure = ET.SubElement(case, "failure", message=f"finding: {c['statement']}", type="ClaimFails")
+            failure.text = json.dumps(_clean(c["counterexample"]), default=_json_default)
+    return ET.tostring(suite, encoding="unicode", xml_declaration=True)
+
+
+def write_reports(out: Path, summary: dict, figures: dict) -> None:
+    """Write every report file into ``out``.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        Directory, created if needed.
+    summary : dict
+        From :func:`verification.verify`.
+    figures : dict
+        Data for :func:`plot_figures`.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    names = plot_figures(out, figures)
+    _atomic_write(out / "summary.json", json.dumps(_clean(summary), indent=2, default=_json_default) + "\n")
+    _atomic_write(out / "report.md", markdown(summary, names))
+    _atomic_write(out / "report.html", html_report(summary, names))
+    _atomic_write(out / "junit.xml", junit(summary))

@@ -1,0 +1,189 @@
+"""Run every check and write the report: ``mwip-cosim verify``."""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from mwip.core import PAPER_INITIAL_STATE
+
+from .bounds import claim_a_positive, claim_q_positive
+from .box import UncertaintyBox
+from .claims import Claim
+from .lmi import claim_observer_lmi
+from .lyapunov import claim_lyapunov_decrease
+from .profiles import select_profile
+from .simulation import (
+    claim_assumption1_paper_scenario,
+    claim_finite_time_convergence,
+    claim_internal_dynamics,
+    claim_observer_convergence,
+    claim_reaching_time,
+    paper_loop,
+    paper_run,
+    reaching_cases,
+    sampled_disturbance,
+    with_disturbance,
+)
+
+#: Every claim the suite gives a verdict on, in report order.
+CLAIM_IDS = (
+    "A_positive",
+    "Q_positive",
+    "lyapunov_decrease",
+    "observer_lmi",
+    "observer_convergence",
+    "reaching_time",
+    "finite_time_convergence",
+    "internal_dynamics",
+    "assumption1_paper_scenario",
+)
+
+DEFAULT_OUT = Path("reports") / "verification"
+
+
+def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for name in ("mwip-cosim", "numpy", "scipy", "hypothesis", "cvxpy", "clarabel", "sympy", "fmpy", "pythonfmu"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def verify(
+    out: str | Path = DEFAULT_OUT,
+    profile: str | None = None,
+    seed: int = 20141,
+    box: UncertaintyBox | None = None,
+    fmus_dir: str | Path = "build/fmus",
+    user_X: list[tuple[float, float, float, float]] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Check every claim of :data:`CLAIM_IDS` and write ``summary.json``, ``report.md``, ``report.html``, JUnit XML.
+
+    Parameters
+    ----------
+    out : str or pathlib.Path, optional
+        Output directory (default ``reports/verification``).
+    profile : str, optional
+        ``"ci"`` or ``"thorough"``; default ``$MWIP_VERIFY_PROFILE`` or ``ci``.
+    seed : int, optional
+        Seed of hypothesis and of the random simulations.
+    box : UncertaintyBox, optional
+        Body-parameter box; default nominal to true, widened by 20 %.
+    fmus_dir : str or pathlib.Path, optional
+        FMU directory for the co-simulated scenario (built there if missing or stale).
+    user_X : list of tuple of float, optional
+        Extra observer gains to certify.
+    progress : callable, optional
+        Receives a line as each claim starts.
+
+    Returns
+    -------
+    dict
+        The summary written to ``summary.json``.
+    """
+    from mwip_cosim.paper import ensure_fmus
+    from mwip_cosim.scenario import simulate_closed_loop
+
+    from .report import as_json, write_reports
+
+    prof = select_profile(profile)
+    box = box or UncertaintyBox.default()
+    say = progress or (lambda line: None)
+    claims: list[Claim] = []
+    timing: dict[str, float] = {}
+    figures: dict = {}
+
+    def timed(name: str, fn: Callable[[], Claim]) -> Claim:
+        say(f"checking {name} ...")
+        start = time.perf_counter()
+        claim = fn()
+        timing[name] = time.perf_counter() - start
+        claims.append(claim)
+        return claim
+
+    timed("A_positive", lambda: claim_a_positive(box, prof, seed))
+    timed("Q_positive", lambda: claim_q_positive(box, prof, seed + 10))
+    timed("lyapunov_decrease", lambda: claim_lyapunov_decrease(box, prof, seed + 20))
+    lmi_result: dict = {}
+
+    def lmi() -> Claim:
+        claim, cert, curve = claim_observer_lmi(user_X)
+        lmi_result.update(cert=cert, curve=curve)
+        return claim
+
+    timed("observer_lmi", lmi)
+    say("simulating the paper's scenario in continuous time ...")
+    paper = paper_run()
+    timed("observer_convergence", lambda: claim_observer_convergence(lmi_result["cert"], prof, seed, paper))
+    cases: list[dict] = []
+
+    def reaching() -> Claim:
+        cases.extend(reaching_cases())
+        return claim_reaching_time(cases)
+
+    timed("reaching_time", reaching)
+    timed("finite_time_convergence", lambda: claim_finite_time_convergence(paper))
+
+    def internal() -> Claim:
+        loop = paper_loop(disturbance=(0.0, 2.0, 0.0))
+        t = paper.t
+        y, _, _ = loop.integrate(loop.initial(PAPER_INITIAL_STATE), t)
+        return claim_internal_dynamics(paper, with_disturbance(loop, t[: y.shape[0]], y))
+
+    timed("internal_dynamics", internal)
+    cosim: dict = {}
+
+    def assumption1() -> Claim:
+        fmus = ensure_fmus(fmus_dir, quiet=True)
+        result = simulate_closed_loop(fmus, "tsmc-ndo", stop_time=30.0, step=1e-3)
+        if not result.completed:
+            raise RuntimeError(f"the paper's co-simulation failed: {result.message}")
+        columns = {name: result[name] for name in result.names}
+        _, tilde = sampled_disturbance(result["time"], columns)
+        cosim.update(t=result["time"], tilde=tilde, S=result["controller.S"])
+        return claim_assumption1_paper_scenario(result["time"], tilde)
+
+    timed("assumption1_paper_scenario", assumption1)
+    assert [c.id for c in claims] == list(CLAIM_IDS)
+    figures.update(paper=paper, cosim=cosim, cases=cases, lmi_curve=lmi_result["curve"])
+    summary = {
+        "claims": [c.to_dict() for c in claims],
+        "profile": prof.name,
+        "seed": seed,
+        "box": box.as_dict(),
+        "versions": _versions(),
+        "wall_time_s": {k: round(v, 3) for k, v in timing.items()},
+    }
+    summary = as_json(summary)
+    write_reports(Path(out), summary, figures)
+    return summary
+
+
+def verdict_table(summary: dict) -> str:
+    """The verdict table as aligned text, for the CI log.
+
+    Parameters
+    ----------
+    summary : dict
+        From :func:`verify`.
+
+    Returns
+    -------
+    str
+        One line per claim.
+    """
+    rows = [("claim", "verdict", "examples", "equation")]
+    rows += [(c["id"], c["verdict"], str(c["examples"]), c["equation"]) for c in summary["claims"]]
+    widths = [max(len(r[i]) for r in rows) for i in range(3)]
+    return "\n".join(f"{r[0]:<{widths[0]}}  {r[1]:<{widths[1]}}  {r[2]:>{widths[2]}}  {r[3]}" for r in rows)
+
+
+__all__ = ["CLAIM_IDS", "DEFAULT_OUT", "verdict_table", "verify"]

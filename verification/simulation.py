@@ -1,0 +1,643 @@
+r"""Claims checked by simulating the closed loop: observer convergence, reaching time, convergence, Theorem 3.
+
+All runs use :class:`mwip_cosim.reference.ClosedLoop` (the continuous-time
+loop built from :mod:`mwip.core`) or the co-simulated FMUs. The true lumped
+disturbance is always computed from the true plant's acceleration (eq. 4)
+through eq. (8), :func:`mwip.core.lumped_disturbance`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from mwip.core import (
+    NOMINAL,
+    PAPER_DISTURBANCE,
+    PAPER_INITIAL_STATE,
+    TRUE,
+    TSMC_NDO_GAINS,
+    MwipParams,
+    TsmcNdoGains,
+    accelerations,
+    cubic_coefficients,
+    external_torque,
+    inertia,
+    lumped_disturbance,
+)
+from mwip_cosim.reference import ClosedLoop
+
+from .claims import FAILS, HOLDS, HOLDS_ON_DOMAIN, Claim
+from .lmi import Certificate
+from .profiles import Profile
+
+
+@dataclass
+class Run:
+    """A simulated trajectory with the observer error along it.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Times [s].
+    signals : dict of str to numpy.ndarray
+        Columns of :data:`mwip_cosim.reference.COLUMNS`, plus ``tau_d1``,
+        ``tau_d2`` (true lumped disturbance), ``tau_tilde1``, ``tau_tilde2``,
+        ``alpha_w``, ``alpha_b`` (true accelerations).
+    """
+
+    t: np.ndarray
+    signals: dict[str, np.ndarray]
+
+
+def with_disturbance(loop: ClosedLoop, t: np.ndarray, y: np.ndarray) -> Run:
+    """Add the true accelerations and lumped disturbance (eqs. 4, 8) to a continuous-time run.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop that produced ``y``.
+    t : numpy.ndarray
+        Times [s].
+    y : numpy.ndarray
+        States, one row each.
+
+    Returns
+    -------
+    Run
+        The run.
+    """
+    s = loop.signals(t, y)
+    rows = []
+    for ti, yi, u in zip(t, y, s["u"]):
+        aw, ab = loop.plant_accelerations(float(ti), yi, float(u))
+        rows.append((aw, ab, *lumped_disturbance(loop.k_hat, yi[2], yi[3], aw, ab, float(u))))
+    rows = np.array(rows)
+    s["alpha_w"], s["alpha_b"], s["tau_d1"], s["tau_d2"] = rows.T
+    s["tau_tilde1"] = s["tau_d1"] - s["tau_d1_hat"]
+    s["tau_tilde2"] = s["tau_d2"] - s["tau_d2_hat"]
+    return Run(t, s)
+
+
+def sampled_disturbance(
+    t: np.ndarray,
+    columns: dict[str, np.ndarray],
+    plant: MwipParams = TRUE,
+    nominal: MwipParams = NOMINAL,
+    disturbance: tuple[float, float, float] = PAPER_DISTURBANCE,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The true lumped disturbance at the communication points of a co-simulation, and the observer error.
+
+    At ``t_k`` the plant holds ``u_k``; its acceleration (eq. 4) under
+    ``u_k + tau_ex(t_k)`` gives ``tau_d`` through eq. (8).
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Communication points [s].
+    columns : dict of str to numpy.ndarray
+        ``plant.*`` and ``controller.*`` columns of the co-simulation.
+    plant : MwipParams, optional
+        True parameters.
+    nominal : MwipParams, optional
+        The observer's model.
+    disturbance : tuple of float, optional
+        Eq. (31).
+
+    Returns
+    -------
+    tau_d : numpy.ndarray
+        ``(n, 2)`` true lumped disturbance [N.m].
+    tau_tilde : numpy.ndarray
+        ``(n, 2)`` observer error [N.m].
+    """
+    k, k_hat = inertia(plant), inertia(nominal)
+    out = []
+    for i, ti in enumerate(t):
+        tb, ww, wb = columns["plant.theta_b"][i], columns["plant.omega_w"][i], columns["plant.omega_b"][i]
+        u = columns["controller.u"][i]
+        aw, ab = accelerations(k, plant.Dw, plant.Db, tb, ww, wb, u + external_torque(float(ti), *disturbance))
+        out.append(lumped_disturbance(k_hat, tb, wb, aw, ab, u))
+    tau_d = np.array(out)
+    tau_hat = np.column_stack([columns["controller.tau_d1_hat"], columns["controller.tau_d2_hat"]])
+    return tau_d, tau_d - tau_hat
+
+
+def paper_loop(
+    gains: TsmcNdoGains = TSMC_NDO_GAINS,
+    disturbance: tuple[float, float, float] = PAPER_DISTURBANCE,
+    plant: MwipParams = TRUE,
+) -> ClosedLoop:
+    """The paper's continuous-time closed loop, the cubic from the paper's initial state.
+
+    Parameters
+    ----------
+    gains : TsmcNdoGains, optional
+        Controller parameters.
+    disturbance : tuple of float, optional
+        Eq. (31).
+    plant : MwipParams, optional
+        True parameters.
+
+    Returns
+    -------
+    ClosedLoop
+        The loop.
+    """
+    x0 = PAPER_INITIAL_STATE
+    return ClosedLoop(plant, NOMINAL, gains, tuple(disturbance), cubic_coefficients(x0[2], x0[3], gains.Tf))
+
+
+def paper_run(t_end: float = 30.0, dt: float = 1e-3) -> Run:
+    """The paper's scenario in continuous time, with the true disturbance along it.
+
+    Parameters
+    ----------
+    t_end : float, optional
+        End time [s].
+    dt : float, optional
+        Output spacing [s].
+
+    Returns
+    -------
+    Run
+        The run.
+    """
+    loop = paper_loop()
+    t = np.linspace(0.0, t_end, round(t_end / dt) + 1)
+    y, _, _ = loop.integrate(loop.initial(PAPER_INITIAL_STATE), t)
+    return with_disturbance(loop, t[: y.shape[0]], y)
+
+
+def _p_norm(P: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("ij,jk,ik->i", v, P, v))
+
+
+def claim_observer_convergence(
+    cert: Certificate, profile: Profile, seed: int, paper: Run, gains: TsmcNdoGains = TSMC_NDO_GAINS
+) -> Claim:
+    """Observer error decay at the certified rate (constant disturbance) and its ultimate bound (paper's case).
+
+    Parameters
+    ----------
+    cert : Certificate
+        The LMI certificate of the paper's ``X`` (rate ``alpha``, matrix ``P``).
+    profile : Profile
+        Number of random runs.
+    seed : int
+        Seed of the random runs.
+    paper : Run
+        The paper's scenario in continuous time.
+    gains : TsmcNdoGains, optional
+        The observer gain actually simulated (the tests plant a wrong one here).
+
+    Returns
+    -------
+    Claim
+        The verdict.
+    """
+    if not cert.certified:
+        return Claim(
+            id="observer_convergence",
+            statement="The observer error decays (constant disturbance) and stays ultimately bounded",
+            equation="(11)-(12)",
+            verdict=FAILS,
+            domain="none: the observer gain has no decay certificate",
+            examples=0,
+            evidence={"certificate": cert.message},
+            counterexample={"X": list(cert.X), "why": cert.message},
+        )
+    P, alpha = np.array(cert.P), cert.alpha
+    rng = np.random.default_rng(seed)
+    frictionless = NOMINAL  # nominal = true parameters, no friction: tau_d = (tau_ex, 0) is constant (eq. 7)
+    decay_runs, worst_ratio, counterexample = [], 0.0, None
+    for _ in range(profile.simulations):
+        tau_ex = float(rng.uniform(-150, 150))
+        x0 = (0.0, float(rng.uniform(-1, 1)), float(rng.uniform(-0.3, 0.3)), float(rng.uniform(-0.5, 0.5)))
+        err0 = (float(rng.uniform(-100, 100)), float(rng.uniform(-100, 100)))
+        loop = ClosedLoop(
+            frictionless, NOMINAL, gains, (tau_ex, 0.0, math.pi / 2), cubic_coefficients(x0[2], x0[3], gains.Tf)
+        )
+        t = np.linspace(0.0, 1.5, 1501)
+        y, _, diverged = loop.integrate(loop.initial(x0, (tau_ex - err0[0], -err0[1])), t)
+        t = t[: y.shape[0]]
+        run = with_disturbance(loop, t, y)
+        tilde = np.column_stack([run.signals["tau_tilde1"], run.signals["tau_tilde2"]])
+        v = _p_norm(P, tilde)
+        ratio = v / (v[0] * np.exp(-alpha * t))
+        mask = np.exp(-alpha * t) > 1e-4  # four decades; below, the integrator's error floor dominates
+        worst = float(ratio[mask].max()) if diverged is None else float("inf")
+        decay_runs.append({"tau_ex": tau_ex, "x0": list(x0), "tau_tilde0": list(err0), "max_ratio_to_bound": worst})
+        if worst > worst_ratio:
+            worst_ratio = worst
+        if worst > 1.0 + 1e-6 and counterexample is None:
+            i = int(np.argmax(np.where(mask, ratio, 0)))
+            counterexample = {
+                "case": decay_runs[-1],
+                "t": float(t[i]),
+                "P_norm": float(v[i]),
+                "bound": float(v[0] * np.exp(-alpha * t[i])),
+            }
+    # Paper's time-varying case: d|tau_tilde|_P/dt <= -alpha |tau_tilde|_P + |d tau_d/dt|_P on each smooth piece.
+    s, t = paper.signals, paper.t
+    tau_d = np.column_stack([s["tau_d1"], s["tau_d2"]])
+    tilde = np.column_stack([s["tau_tilde1"], s["tau_tilde2"]])
+    v = _p_norm(P, tilde)
+    ultimate, comparison_ok, worst_excess = 0.0, True, -float("inf")
+    Tf = TSMC_NDO_GAINS.Tf
+    for lo, hi in ((0.0, Tf), (Tf, t[-1])):  # tau_d jumps at Tf, where v'' does
+        m = (t > lo + 1e-12 if lo > 0 else t >= lo) & (t < hi - 1e-12 if hi < t[-1] else t <= hi)
+        if m.sum() < 3:
+            continue
+        ts, vs = t[m], v[m]
+        rate = _p_norm(P, np.gradient(tau_d[m], ts, axis=0))
+        w = np.empty_like(vs)
+        w[0] = vs[0]
+        for i in range(1, len(ts)):  # exact for piecewise-linear forcing: w' = -alpha w + rate
+            dt = ts[i] - ts[i - 1]
+            e = math.exp(-alpha * dt)
+            w[i] = w[i - 1] * e + (1 - e) / alpha * max(rate[i - 1], rate[i])
+        excess = float(np.max(vs - w * (1 + 1e-3) - 1e-6))
+        worst_excess = max(worst_excess, excess)
+        comparison_ok &= excess <= 0
+        if lo >= Tf and (ts >= lo + 5.0 / alpha).any():
+            ultimate = float(rate[ts >= lo + 5.0 / alpha].max()) / alpha
+    lam = np.linalg.eigvalsh(P)
+    late = t >= Tf + 5.0 / alpha
+    measured_late = float(v[late].max()) if late.any() else float("nan")
+    late_ok = measured_late <= ultimate * (1 + 1e-3) if late.any() else True
+    holds = worst_ratio <= 1.0 + 1e-6 and comparison_ok and late_ok
+    return Claim(
+        id="observer_convergence",
+        statement="tau_tilde' = tau_d' - X M^-1 tau_tilde: for a constant tau_d the error decays at least at the "
+        "certified rate alpha; for the paper's time-varying tau_d it stays within the ultimate bound "
+        "sup |tau_d'|_P / alpha",
+        equation="(11)-(12)",
+        verdict=HOLDS if holds else FAILS,
+        domain=(
+            f"constant tau_d: {profile.simulations} random runs, nominal = true parameters, no friction, "
+            "|tau_ex| <= 150 N.m, |tau_tilde(0)| <= 100 N.m, 1.5 s each; time-varying: the paper's scenario, "
+            f"continuous time, 0-{t[-1]:g} s"
+        ),
+        examples=profile.simulations + 1,
+        evidence={
+            "alpha": alpha,
+            "P": cert.P,
+            "constant_disturbance_max_ratio_to_exp_bound": worst_ratio,
+            "constant_disturbance_runs": decay_runs,
+            "paper_comparison_bound_holds": comparison_ok,
+            "paper_comparison_worst_excess": worst_excess,
+            "paper_ultimate_bound_P_norm": ultimate,
+            "paper_measured_late_P_norm": measured_late,
+            "paper_ultimate_bound_euclidean": ultimate / math.sqrt(lam.min()),
+            "paper_measured_late_max_abs_tau_tilde": [
+                float(np.abs(tilde[late, 0]).max()) if late.any() else float("nan"),
+                float(np.abs(tilde[late, 1]).max()) if late.any() else float("nan"),
+            ],
+        },
+        counterexample=counterexample,
+    )
+
+
+def _reaching_case(
+    name: str,
+    x0: tuple[float, float, float, float],
+    coefficients: tuple[float, float, float, float],
+    plant: MwipParams,
+    disturbance: tuple[float, float, float],
+    tau_d_hat0: tuple[float, float] | None,
+    gains: TsmcNdoGains,
+    target: float,
+    t_max: float,
+) -> dict:
+    loop = ClosedLoop(plant, NOMINAL, gains, disturbance, coefficients)
+    y0 = loop.initial(x0)
+    if tau_d_hat0 is not None:
+        y0 = loop.initial(x0, tau_d_hat0)
+    S0 = loop.law(0.0, y0)[1]
+
+    def reached(t: float, y: np.ndarray) -> float:
+        return abs(loop.law(t, y)[1]) - target if target > 0 else loop.law(t, y)[1]
+
+    reached.terminal = True
+    reached.direction = 0
+    t = np.linspace(0.0, t_max, round(t_max / 1e-2) + 1)
+    y, events, _ = loop.integrate(y0, t, events=[reached])
+    n = y.shape[0]
+    run = with_disturbance(loop, t[:n], y)
+    k = inertia(NOMINAL)
+    A_max = k.m11 * k.m22  # A is largest at cos(theta_b) = 0
+    bound = A_max * (abs(S0) - target) / gains.gamma
+    tilde = np.abs(np.column_stack([run.signals["tau_tilde1"], run.signals["tau_tilde2"]]))
+    return {
+        "case": name,
+        "switching": "sgn" if gains.phi == 0 else f"sat, phi = {gains.phi:g}",
+        "S0": float(S0),
+        "target_abs_S": target,
+        "reached": bool(events),
+        "t_reach": float(events[0]) if events else None,
+        "bound": float(bound),
+        "assumption1_held": bool(tilde[:, 0].max() <= gains.d1 and tilde[:, 1].max() <= gains.d2),
+        "sup_abs_tau_tilde": [float(tilde[:, 0].max()), float(tilde[:, 1].max())],
+        "_S": run.signals["S"],
+        "_t": run.t,
+    }
+
+
+def reaching_cases(gains: TsmcNdoGains = TSMC_NDO_GAINS) -> list[dict]:
+    """Runs from ``S(0) != 0``, each stopped when ``|S| = phi`` (sat) or ``S = 0`` (sgn).
+
+    Parameters
+    ----------
+    gains : TsmcNdoGains, optional
+        Controller parameters; ``phi`` is used for the sat cases.
+
+    Returns
+    -------
+    list of dict
+        One record per case (``t_reach``, ``bound``, ``assumption1_held``...).
+    """
+    off = (0.0, 0.0, 0.0, 0.0)  # the augmenting function switched off: v = 0
+    x_paper = PAPER_INITIAL_STATE
+    x_5 = (0.0, 0.0, -5 * math.pi / 180, 0.0)
+    const = (40.0, 0.0, math.pi / 2)
+    out = []
+    for switching, g, target in (("sat", gains, gains.phi), ("sgn", replace(gains, phi=0.0), 0.0)):
+        out += [
+            _reaching_case(
+                f"{switching}: v off, paper plant and disturbance",
+                x_paper,
+                off,
+                TRUE,
+                PAPER_DISTURBANCE,
+                None,
+                g,
+                target,
+                40.0,
+            ),
+            _reaching_case(
+                f"{switching}: cubic from -10 deg, body at -5 deg",
+                x_5,
+                cubic_coefficients(x_paper[2], 0.0, g.Tf),
+                TRUE,
+                PAPER_DISTURBANCE,
+                None,
+                g,
+                target,
+                40.0,
+            ),
+            _reaching_case(
+                f"{switching}: v off, -20 deg, nominal = true plant, constant tau_ex, exact tau_d_hat(0)",
+                (0.0, 0.0, -20 * math.pi / 180, 0.0),
+                off,
+                NOMINAL,
+                const,
+                (40.0, 0.0),
+                g,
+                target,
+                40.0,
+            ),
+        ]
+    return out
+
+
+def claim_reaching_time(cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS) -> Claim:
+    """``t_r <= A_max (|S(0)| - phi) / gamma`` (from eq. 29) against the measured reaching times.
+
+    Parameters
+    ----------
+    cases : list of dict
+        From :func:`reaching_cases`.
+    gains : TsmcNdoGains, optional
+        ``gamma``.
+
+    Returns
+    -------
+    Claim
+        The verdict.
+    """
+    records = [{k: v for k, v in c.items() if not k.startswith("_")} for c in cases]
+    bad = [c for c in records if not c["reached"] or c["t_reach"] > c["bound"]]
+    held = [c for c in records if c["assumption1_held"]]
+    return Claim(
+        id="reaching_time",
+        statement="From S(0) != 0 the surface is reached in finite time: t_r <= A_max (|S(0)| - phi) / gamma "
+        "(|S| = phi with sat), t_r <= A_max |S(0)| / gamma (S = 0 with sgn)",
+        equation="(29), Theorem 2",
+        verdict=HOLDS if not bad else FAILS,
+        domain=(
+            "the cases listed in evidence (v switched off, or the cubic from mismatched initial data); "
+            f"Assumption 1 held along {len(held)} of {len(records)} runs (where it did not, the bound is not "
+            "guaranteed by Theorem 2, and is met all the same)"
+        ),
+        examples=len(records),
+        evidence={"cases": records, "A_max": inertia(NOMINAL).m11 * inertia(NOMINAL).m22, "gamma": gains.gamma},
+        counterexample=bad[0] if bad else None,
+    )
+
+
+def claim_finite_time_convergence(paper: Run, gains: TsmcNdoGains = TSMC_NDO_GAINS) -> Claim:
+    """``theta_b = v`` on ``S = 0``, hence ``theta_b = 0`` after ``Tf``; with sat, ``|theta_b - v| <= phi / c``.
+
+    Parameters
+    ----------
+    paper : Run
+        The paper's scenario in continuous time.
+    gains : TsmcNdoGains, optional
+        ``phi`` and ``c``.
+
+    Returns
+    -------
+    Claim
+        The verdict.
+    """
+    s, t = paper.signals, paper.t
+    e = s["theta_b"] - s["v"]
+    layer = gains.phi / gains.c
+    in_layer = bool(np.abs(s["S"]).max() <= gains.phi)
+    after = t > gains.Tf
+    late_theta = float(np.abs(s["theta_b"][after]).max())
+    tracking = float(np.abs(e).max())
+    exact_zero = late_theta <= 1e-9
+    within = in_layer and tracking <= layer and late_theta <= layer
+    verdict = HOLDS if exact_zero else (HOLDS_ON_DOMAIN if within else FAILS)
+    return Claim(
+        id="finite_time_convergence",
+        statement="On the sliding surface S = 0, theta_b = v; v = 0 after Tf, so theta_b reaches 0 in finite time "
+        "(Theorem 2)",
+        equation="(23), (32), Theorem 2",
+        verdict=verdict,
+        domain=(
+            "exactly (theta_b = 0 for t >= Tf) only while S = 0 is kept, i.e. with sgn under Assumption 1; "
+            f"with sat(S/phi), as in the paper's simulation, |S| <= phi gives |theta_b - v| <= phi/c = {layer:.4g} rad "
+            f"and |theta_b| <= phi/c after Tf: measured max |theta_b| after Tf = {late_theta:.3e} rad, not 0"
+        ),
+        examples=1,
+        evidence={
+            "max_abs_S": float(np.abs(s["S"]).max()),
+            "phi": gains.phi,
+            "boundary_layer_bound_phi_over_c": layer,
+            "max_abs_theta_b_minus_v": tracking,
+            "max_abs_theta_b_after_Tf": late_theta,
+            "max_abs_theta_b_after_5s": float(np.abs(s["theta_b"][t >= 5.0]).max()),
+        },
+        counterexample=None
+        if within or exact_zero
+        else {"max_abs_theta_b_after_Tf": late_theta, "bound": layer, "max_abs_S": float(np.abs(s["S"]).max())},
+    )
+
+
+def internal_p(run: Run, plant: MwipParams = TRUE) -> tuple[np.ndarray, np.ndarray]:
+    """``Q`` and ``P`` of eq. (30) along a run: the second row of eq. (3), true parameters.
+
+    ``Q theta_w'' + Dw theta_w' = P`` with ``Q = m11 + m12 cos theta_b`` and
+    ``P = -(m22 + m12 cos theta_b) theta_b'' + Gb sin theta_b + m12 theta_b'^2 sin theta_b``.
+
+    Parameters
+    ----------
+    run : Run
+        With the true accelerations.
+    plant : MwipParams, optional
+        True parameters.
+
+    Returns
+    -------
+    Q, P : numpy.ndarray
+        Along the run.
+    """
+    k = inertia(plant)
+    tb, wb, ab = run.signals["theta_b"], run.signals["omega_b"], run.signals["alpha_b"]
+    Q = k.m11 + k.m12 * np.cos(tb)
+    P = -(k.m22 + k.m12 * np.cos(tb)) * ab + k.Gb * np.sin(tb) + k.m12 * wb**2 * np.sin(tb)
+    return Q, P
+
+
+def claim_internal_dynamics(paper: Run, calm: Run, plant: MwipParams = TRUE) -> Claim:
+    """Theorem 3: ``theta_w' -> 0`` when the disturbance vanishes; a bound on it under the paper's disturbance.
+
+    Parameters
+    ----------
+    paper : Run
+        The paper's scenario (persistent ``tau_ex``).
+    calm : Run
+        The same loop with ``tau_ex = 0``.
+    plant : MwipParams, optional
+        True parameters (``Dw``).
+
+    Returns
+    -------
+    Claim
+        The verdict.
+    """
+    results = {}
+    for name, run in (("tau_ex_zero", calm), ("paper", paper)):
+        Q, P = internal_p(run, plant)
+        # Residual of eq. (30) along the run: an independent check of the decomposition.
+        residual = float(np.max(np.abs(Q * run.signals["alpha_w"] + plant.Dw * run.signals["omega_w"] - P)))
+        t, w = run.t, np.abs(run.signals["omega_w"])
+        start = np.searchsorted(t, 5.0)
+        bound = np.empty(len(t) - start)
+        bound[0] = w[start]
+        for i in range(1, len(bound)):
+            # d|x|/dt <= (|P| - Dw |x|) / Q: per interval, the comparison solution towards p / Dw with the
+            # slower Q while it decays and the faster Q while it grows, so it stays an upper bound.
+            j = start + i
+            p = max(abs(P[j - 1]), abs(P[j]))
+            target = p / plant.Dw
+            q = max(Q[j - 1], Q[j]) if bound[i - 1] > target else min(Q[j - 1], Q[j])
+            bound[i] = target + (bound[i - 1] - target) * math.exp(-plant.Dw * (t[j] - t[j - 1]) / q)
+        excess = float(np.max(w[start:] - bound * (1 + 1e-3) - 1e-9))
+        results[name] = {
+            "eq30_residual": residual,
+            "omega_w_at_5s": float(run.signals["omega_w"][start]),
+            "omega_w_at_end": float(run.signals["omega_w"][-1]),
+            "max_abs_omega_w_last_5s": float(w[t >= t[-1] - 5.0].max()),
+            "ultimate_bound_sup_P_over_Dw_after_5s": float(np.abs(P[start:]).max() / plant.Dw),
+            "comparison_bound_holds": excess <= 0,
+            "min_Q": float(Q.min()),
+            "decay_rate_Dw_over_max_Q": float(plant.Dw / Q.max()),
+        }
+    calm_r, paper_r = results["tau_ex_zero"], results["paper"]
+    # Without tau_ex, P -> 0: the ultimate bound sup|P|/Dw is negligible, so theta_w' -> 0 at the rate Dw/Q.
+    decays = calm_r["ultimate_bound_sup_P_over_Dw_after_5s"] <= 0.02 * abs(calm_r["omega_w_at_5s"])
+    decays &= calm_r["max_abs_omega_w_last_5s"] < abs(calm_r["omega_w_at_5s"])
+    ok = decays and calm_r["comparison_bound_holds"] and paper_r["comparison_bound_holds"] and paper_r["min_Q"] > 0
+    return Claim(
+        id="internal_dynamics",
+        statement="Internal dynamics Q theta_w'' + Dw theta_w' = P(t) with Q > 0, Dw > 0: theta_w' -> 0 once "
+        "theta_b, theta_b' -> 0 (Theorem 3)",
+        equation="(30), Theorem 3",
+        verdict=HOLDS if ok else FAILS,
+        domain=(
+            "tau_ex = 0: theta_w' decays to zero at the rate Dw/Q of (30) (time constant Q/Dw of about "
+            f"{1 / calm_r['decay_rate_Dw_over_max_Q']:.0f} s or more, "
+            f"so it is still {calm_r['omega_w_at_end']:.3g} rad/s at the end); "
+            "under the paper's persistent tau_ex it does not vanish but stays "
+            "within the comparison bound of (30), ultimately |theta_w'| <= sup |P| / Dw "
+            f"= {paper_r['ultimate_bound_sup_P_over_Dw_after_5s']:.3g} rad/s (measured "
+            f"{paper_r['max_abs_omega_w_last_5s']:.3g} rad/s over the last 5 s)"
+        ),
+        examples=2,
+        evidence=results,
+        counterexample=None if ok else results,
+    )
+
+
+def claim_assumption1_paper_scenario(
+    t: np.ndarray, tau_tilde: np.ndarray, gains: TsmcNdoGains = TSMC_NDO_GAINS
+) -> Claim:
+    """Assumption 1 along the paper's own co-simulated scenario: sup |tau_tilde_i| against d_i.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Communication points [s].
+    tau_tilde : numpy.ndarray
+        ``(n, 2)`` observer error from :func:`sampled_disturbance`.
+    gains : TsmcNdoGains, optional
+        ``d1``, ``d2``.
+
+    Returns
+    -------
+    Claim
+        The verdict, with ``evidence.sup_abs_tau_tilde = [tau_tilde1, tau_tilde2]``.
+    """
+    sup = [float(np.abs(tau_tilde[:, 0]).max()), float(np.abs(tau_tilde[:, 1]).max())]
+    windows = {}
+    for start in (0.1, 1.0, 5.0):
+        m = t >= start
+        windows[f"after_{start:g}s"] = [float(np.abs(tau_tilde[m, 0]).max()), float(np.abs(tau_tilde[m, 1]).max())]
+    holds = sup[0] <= gains.d1 and sup[1] <= gains.d2
+    violated = np.abs(tau_tilde[:, 0]) > gains.d1
+    violated |= np.abs(tau_tilde[:, 1]) > gains.d2
+    i = int(np.argmax(np.abs(tau_tilde).max(axis=1)))
+    return Claim(
+        id="assumption1_paper_scenario",
+        statement="Assumption 1: |tau_tilde_1| <= d1 and |tau_tilde_2| <= d2 along the paper's own scenario",
+        equation="(24), Assumption 1, Table 3 (d1 = d2 = 1)",
+        verdict=HOLDS if holds else FAILS,
+        domain=(
+            "the paper's scenario co-simulated through the FMUs (h = 1 ms, 0-30 s); tau_d from the true plant's "
+            f"acceleration (eqs. 4, 8). The bound is violated at {violated.mean():.1%} of the samples, "
+            f"also after the initial transient (sup after 5 s: {windows['after_5s'][0]:.3g}, "
+            f"{windows['after_5s'][1]:.3g} N.m)"
+            if not holds
+            else "the paper's scenario co-simulated through the FMUs (h = 1 ms, 0-30 s)"
+        ),
+        examples=len(t),
+        evidence={
+            "sup_abs_tau_tilde": sup,
+            "d": [gains.d1, gains.d2],
+            "sup_abs_tau_tilde_windows": windows,
+            "fraction_of_samples_violating": float(violated.mean()),
+        },
+        counterexample=None
+        if holds
+        else {
+            "t": float(t[i]),
+            "tau_tilde": [float(tau_tilde[i, 0]), float(tau_tilde[i, 1])],
+            "d": [gains.d1, gains.d2],
+        },
+    )
