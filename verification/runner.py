@@ -25,6 +25,7 @@ from .simulation import (
     paper_run,
     reaching_cases,
     sampled_disturbance,
+    sgn_surface_evidence,
     with_disturbance,
 )
 
@@ -130,7 +131,7 @@ def verify(
         return claim_reaching_time(cases)
 
     timed("reaching_time", reaching)
-    timed("finite_time_convergence", lambda: claim_finite_time_convergence(paper))
+    timed("finite_time_convergence", lambda: claim_finite_time_convergence(paper, sgn_evidence=sgn_surface_evidence()))
 
     def internal() -> Claim:
         loop = paper_loop(disturbance=(0.0, 2.0, 0.0))

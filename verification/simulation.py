@@ -438,7 +438,45 @@ def claim_reaching_time(cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS)
     )
 
 
-def claim_finite_time_convergence(paper: Run, gains: TsmcNdoGains = TSMC_NDO_GAINS) -> Claim:
+def sgn_surface_evidence(gains: TsmcNdoGains = TSMC_NDO_GAINS, step: float = 1e-4, t_end: float = 3.0) -> dict:
+    """Theorem 2 under its own assumptions: sgn, and an observer error that is exactly zero.
+
+    The nominal frictionless plant without ``tau_ex`` has ``tau_d = 0`` (eq. 7),
+    so ``tau_d_hat(0) = 0`` makes ``tau_tilde = 0`` for all time (Assumption 1
+    with any ``d``). The sampled loop (:func:`mwip_cosim.inprocess.simulate_inprocess`,
+    the FMUs' code) with ``sgn`` keeps ``|S|`` at the chattering level of the
+    step, so ``theta_b - v`` and ``theta_b`` after ``Tf`` shrink with it.
+
+    Parameters
+    ----------
+    gains : TsmcNdoGains, optional
+        Controller parameters (``phi`` is set to 0).
+    step : float, optional
+        Sampling step [s].
+    t_end : float, optional
+        Horizon [s].
+
+    Returns
+    -------
+    dict
+        ``max_abs_theta_b_minus_v``, ``max_abs_theta_b_after_Tf``, ``max_abs_S`` and the settings.
+    """
+    from mwip_cosim.inprocess import COLUMNS, simulate_inprocess
+
+    out = simulate_inprocess(step, t_end, plant=NOMINAL, gains=replace(gains, phi=0.0), disturbance=(0.0, 0.0, 0.0))
+    col = {name: out[:, i] for i, name in enumerate(COLUMNS)}
+    t = col["time"]
+    return {
+        "setting": f"sgn, nominal = true frictionless plant, tau_ex = 0, sampled at h = {step:g} s, 0-{t_end:g} s",
+        "max_abs_S": float(np.abs(col["controller.S"]).max()),
+        "max_abs_theta_b_minus_v": float(np.abs(col["plant.theta_b"] - col["controller.v"]).max()),
+        "max_abs_theta_b_after_Tf": float(np.abs(col["plant.theta_b"][t > gains.Tf]).max()),
+    }
+
+
+def claim_finite_time_convergence(
+    paper: Run, gains: TsmcNdoGains = TSMC_NDO_GAINS, sgn_evidence: dict | None = None
+) -> Claim:
     """``theta_b = v`` on ``S = 0``, hence ``theta_b = 0`` after ``Tf``; with sat, ``|theta_b - v| <= phi / c``.
 
     Parameters
@@ -447,6 +485,8 @@ def claim_finite_time_convergence(paper: Run, gains: TsmcNdoGains = TSMC_NDO_GAI
         The paper's scenario in continuous time.
     gains : TsmcNdoGains, optional
         ``phi`` and ``c``.
+    sgn_evidence : dict, optional
+        From :func:`sgn_surface_evidence`.
 
     Returns
     -------
@@ -470,7 +510,14 @@ def claim_finite_time_convergence(paper: Run, gains: TsmcNdoGains = TSMC_NDO_GAI
         equation="(23), (32), Theorem 2",
         verdict=verdict,
         domain=(
-            "exactly (theta_b = 0 for t >= Tf) only while S = 0 is kept, i.e. with sgn under Assumption 1; "
+            "exactly (theta_b = 0 for t >= Tf) only while S = 0 is kept, i.e. with sgn under Assumption 1"
+            + (
+                f" (sampled sgn with tau_tilde = 0: max |theta_b - v| = {sgn_evidence['max_abs_theta_b_minus_v']:.1e} "
+                "rad, the chattering level of the step)"
+                if sgn_evidence
+                else ""
+            )
+            + "; "
             f"with sat(S/phi), as in the paper's simulation, |S| <= phi gives |theta_b - v| <= phi/c = {layer:.4g} rad "
             f"and |theta_b| <= phi/c after Tf: measured max |theta_b| after Tf = {late_theta:.3e} rad, not 0"
         ),
@@ -482,6 +529,7 @@ def claim_finite_time_convergence(paper: Run, gains: TsmcNdoGains = TSMC_NDO_GAI
             "max_abs_theta_b_minus_v": tracking,
             "max_abs_theta_b_after_Tf": late_theta,
             "max_abs_theta_b_after_5s": float(np.abs(s["theta_b"][t >= 5.0]).max()),
+            "sgn_under_assumption_1": sgn_evidence,
         },
         counterexample=None
         if within or exact_zero
