@@ -1,4 +1,4 @@
-"""The continuous-time reference is converged: a second, implicit integrator agrees with it."""
+"""The continuous-time reference is converged: the same integrator at 100x tighter tolerances agrees with it."""
 
 from __future__ import annotations
 

@@ -196,3 +196,14 @@ def test_readme_verdict_table_is_the_computed_one(summary):
     for c in summary[1]["claims"]:
         row = next(line for line in readme.splitlines() if line.startswith(f"| `{c['id']}` |"))
         assert row.rstrip().endswith(f"| {c['verdict']} |"), (c["id"], c["verdict"], row)
+
+
+@pytest.mark.parametrize("inner_gamma", [0.0, -1.0])
+def test_planted_law_with_a_hidden_nonpositive_gamma_is_caught(inner_gamma):
+    """The gains say gamma = 3 but the law uses another: only the property can see it (corners of the box)."""
+
+    def law(k_hat, theta_b, omega_b, ref, tau_hat, c, gamma, d1, d2, phi):
+        return core.tsmc_ndo_torque(k_hat, theta_b, omega_b, ref, tau_hat, c, inner_gamma, d1, d2, phi)
+
+    claim = claim_lyapunov_decrease(BOX, QUICK, 1, law=law)
+    assert claim.verdict == "fails" and claim.counterexample is not None

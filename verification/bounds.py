@@ -135,8 +135,8 @@ def claim_a_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
     verdict = HOLDS if a_holds else FAILS
     return Claim(
         id="A_positive",
-        statement="A = det M^(q) = m11 m22 - (m12 cos theta_b)^2 > 0 for every theta_b (and the law's divisor "
-        "D2 = m11 + m12 cos theta_b > 0)",
+        statement="A = det M^(q) = m11 m22 - (m12 cos theta_b)^2 > 0 for every theta_b; the verdict is on A. "
+        "The law's divisor D2 = m11 + m12 cos theta_b is checked alongside (evidence and domain)",
         equation="(17); D2 in (18), (25)",
         verdict=verdict,
         domain=(

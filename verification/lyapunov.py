@@ -82,6 +82,10 @@ class Case:
     tau_tilde: tuple[float, float]
 
 
+def _bounded(d: float) -> st.SearchStrategy[float]:
+    return st.one_of(st.sampled_from([-d, d]), st.floats(-d, d))
+
+
 def cases(box: UncertaintyBox, gains: TsmcNdoGains, s_range: tuple[float, float]) -> st.SearchStrategy[Case]:
     """Examples with ``|S|`` in ``s_range`` (either sign).
 
@@ -110,7 +114,8 @@ def cases(box: UncertaintyBox, gains: TsmcNdoGains, s_range: tuple[float, float]
         theta0=st.floats(-0.5, 0.5),
         omega0=st.floats(-1.0, 1.0),
         tau_ex=st.floats(-150.0, 150.0),
-        tau_tilde=st.tuples(st.floats(-gains.d1, gains.d1), st.floats(-gains.d2, gains.d2)),
+        # (29) is tight at the corners of Assumption 1's box: draw them often, not only by chance.
+        tau_tilde=st.tuples(_bounded(gains.d1), _bounded(gains.d2)),
     )
 
 
@@ -270,23 +275,12 @@ def claim_lyapunov_decrease(
                 return None
             return decrease_margin(ev, g, inside)
 
-        if gains.gamma <= 0.0:
-            results[name] = None
-            continue
         results[name] = run_property(strategy, margin, profile, seed + i)
         skipped[name] = count["singular"]
-    if gains.gamma <= 0.0:
-        return Claim(
-            id="lyapunov_decrease",
-            statement="V = S^2/2 decreases: S S' <= -gamma |S| / A < 0 (Theorem 2)",
-            equation="(26)-(29), Theorem 2",
-            verdict=FAILS,
-            domain="none: gamma <= 0 gives no decrease",
-            examples=0,
-            evidence={"gamma": gains.gamma},
-            counterexample={"gamma": gains.gamma, "why": "-gamma |S| / A >= 0: the bound (29) is no decrease"},
-        )
     failed = {name: r for name, r in results.items() if r.counterexample is not None}
+    notes = []
+    if gains.gamma <= 0.0:
+        notes.append("gamma <= 0: the bound (29) is no decrease")
     counterexample = None
     if failed:
         name, r = next(iter(failed.items()))
@@ -336,6 +330,7 @@ def claim_lyapunov_decrease(
                 for name, r in results.items()
             },
             "gamma": gains.gamma,
+            "notes": notes,
             "phi": gains.phi,
             "k_upright": k_upright,
             "inside_layer_decrease_for_abs_S_above_upright": gains.phi * (k_upright - gains.gamma) / k_upright,

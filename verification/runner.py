@@ -7,8 +7,6 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from mwip.core import PAPER_INITIAL_STATE
-
 from .bounds import claim_a_positive, claim_q_positive
 from .box import UncertaintyBox
 from .claims import Claim
@@ -21,12 +19,11 @@ from .simulation import (
     claim_internal_dynamics,
     claim_observer_convergence,
     claim_reaching_time,
-    paper_loop,
+    inprocess_run,
     paper_run,
     reaching_cases,
     sampled_disturbance,
     sgn_surface_evidence,
-    with_disturbance,
 )
 
 #: Every claim the suite gives a verdict on, in report order.
@@ -134,10 +131,7 @@ def verify(
     timed("finite_time_convergence", lambda: claim_finite_time_convergence(paper, sgn_evidence=sgn_surface_evidence()))
 
     def internal() -> Claim:
-        loop = paper_loop(disturbance=(0.0, 2.0, 0.0))
-        t = paper.t
-        y, _, _ = loop.integrate(loop.initial(PAPER_INITIAL_STATE), t)
-        return claim_internal_dynamics(paper, with_disturbance(loop, t[: y.shape[0]], y))
+        return claim_internal_dynamics(inprocess_run(120.0), inprocess_run(120.0, disturbance=(0.0, 2.0, 0.0)))
 
     timed("internal_dynamics", internal)
     cosim: dict = {}

@@ -1,7 +1,9 @@
 r"""Claims checked by simulating the closed loop: observer convergence, reaching time, convergence, Theorem 3.
 
-All runs use :class:`mwip_cosim.reference.ClosedLoop` (the continuous-time
-loop built from :mod:`mwip.core`) or the co-simulated FMUs. The true lumped
+The runs use :class:`mwip_cosim.reference.ClosedLoop` (the continuous-time
+loop built from :mod:`mwip.core`), the sampled in-process loop of the FMUs'
+code (:func:`mwip_cosim.inprocess.simulate_inprocess`), or the co-simulated
+FMUs. The true lumped
 disturbance is always computed from the true plant's acceleration (eq. 4)
 through eq. (8), :func:`mwip.core.lumped_disturbance`.
 """
@@ -169,6 +171,39 @@ def paper_run(t_end: float = 30.0, dt: float = 1e-3) -> Run:
     t = np.linspace(0.0, t_end, round(t_end / dt) + 1)
     y, _, _ = loop.integrate(loop.initial(PAPER_INITIAL_STATE), t)
     return with_disturbance(loop, t[: y.shape[0]], y)
+
+
+def inprocess_run(t_end: float, disturbance: tuple[float, float, float] = PAPER_DISTURBANCE, step: float = 1e-3) -> Run:
+    """The sampled closed loop of the FMUs' code, with the true accelerations at the samples.
+
+    Parameters
+    ----------
+    t_end : float
+        Horizon [s].
+    disturbance : tuple of float, optional
+        Eq. (31).
+    step : float, optional
+        Communication step [s].
+
+    Returns
+    -------
+    Run
+        ``theta_w, omega_w, theta_b, omega_b, u, alpha_w, alpha_b`` at ``t_k`` (``u_k`` and
+        ``tau_ex(t_k)`` in the accelerations of eq. 4).
+    """
+    from mwip_cosim.inprocess import COLUMNS, simulate_inprocess
+
+    out = simulate_inprocess(step, t_end, disturbance=disturbance)
+    col = {name.split(".")[-1]: out[:, i] for i, name in enumerate(COLUMNS)}
+    k = inertia(TRUE)
+    acc = np.array(
+        [
+            accelerations(k, TRUE.Dw, TRUE.Db, tb, ww, wb, u + external_torque(float(t), *disturbance))
+            for t, tb, ww, wb, u in zip(col["time"], col["theta_b"], col["omega_w"], col["omega_b"], col["u"])
+        ]
+    )
+    col["alpha_w"], col["alpha_b"] = acc.T
+    return Run(col.pop("time"), col)
 
 
 def _p_norm(P: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -568,7 +603,8 @@ def claim_internal_dynamics(paper: Run, calm: Run, plant: MwipParams = TRUE) -> 
     Parameters
     ----------
     paper : Run
-        The paper's scenario (persistent ``tau_ex``).
+        The paper's scenario (persistent ``tau_ex``), long enough for the
+        wheel's time constant ``Q / Dw`` (about 12 s): 120 s in the report.
     calm : Run
         The same loop with ``tau_ex = 0``.
     plant : MwipParams, optional
@@ -601,17 +637,19 @@ def claim_internal_dynamics(paper: Run, calm: Run, plant: MwipParams = TRUE) -> 
             "eq30_residual": residual,
             "omega_w_at_5s": float(run.signals["omega_w"][start]),
             "omega_w_at_end": float(run.signals["omega_w"][-1]),
-            "max_abs_omega_w_last_5s": float(w[t >= t[-1] - 5.0].max()),
+            "horizon_s": float(t[-1]),
+            "max_abs_omega_w_last_10s": float(w[t >= t[-1] - 10.0].max()),
             "ultimate_bound_sup_P_over_Dw_after_5s": float(np.abs(P[start:]).max() / plant.Dw),
             "comparison_bound_holds": excess <= 0,
             "min_Q": float(Q.min()),
             "decay_rate_Dw_over_max_Q": float(plant.Dw / Q.max()),
         }
     calm_r, paper_r = results["tau_ex_zero"], results["paper"]
-    # Without tau_ex, P -> 0: the ultimate bound sup|P|/Dw is negligible, so theta_w' -> 0 at the rate Dw/Q.
-    decays = calm_r["ultimate_bound_sup_P_over_Dw_after_5s"] <= 0.02 * abs(calm_r["omega_w_at_5s"])
-    decays &= calm_r["max_abs_omega_w_last_5s"] < abs(calm_r["omega_w_at_5s"])
-    ok = decays and calm_r["comparison_bound_holds"] and paper_r["comparison_bound_holds"] and paper_r["min_Q"] > 0
+    # Without tau_ex, P -> 0, so theta_w' -> 0 at the rate Dw/Q; with it, theta_w' ends inside sup|P|/Dw.
+    decays = calm_r["max_abs_omega_w_last_10s"] <= 0.05 * abs(calm_r["omega_w_at_5s"])
+    bounded = paper_r["max_abs_omega_w_last_10s"] <= paper_r["ultimate_bound_sup_P_over_Dw_after_5s"]
+    ok = decays and bounded and calm_r["comparison_bound_holds"] and paper_r["comparison_bound_holds"]
+    ok = ok and paper_r["min_Q"] > 0 and calm_r["min_Q"] > 0
     return Claim(
         id="internal_dynamics",
         statement="Internal dynamics Q theta_w'' + Dw theta_w' = P(t) with Q > 0, Dw > 0: theta_w' -> 0 once "
@@ -619,13 +657,12 @@ def claim_internal_dynamics(paper: Run, calm: Run, plant: MwipParams = TRUE) -> 
         equation="(30), Theorem 3",
         verdict=HOLDS if ok else FAILS,
         domain=(
-            "tau_ex = 0: theta_w' decays to zero at the rate Dw/Q of (30) (time constant Q/Dw of about "
-            f"{1 / calm_r['decay_rate_Dw_over_max_Q']:.0f} s or more, "
-            f"so it is still {calm_r['omega_w_at_end']:.3g} rad/s at the end); "
-            "under the paper's persistent tau_ex it does not vanish but stays "
-            "within the comparison bound of (30), ultimately |theta_w'| <= sup |P| / Dw "
-            f"= {paper_r['ultimate_bound_sup_P_over_Dw_after_5s']:.3g} rad/s (measured "
-            f"{paper_r['max_abs_omega_w_last_5s']:.3g} rad/s over the last 5 s)"
+            f"{calm_r['horizon_s']:g} s runs of the sampled loop (h = 1 ms). tau_ex = 0: theta_w' decays to zero at "
+            f"the rate Dw/Q of (30) (time constant about {1 / calm_r['decay_rate_Dw_over_max_Q']:.0f} s; "
+            f"|theta_w'| <= {calm_r['max_abs_omega_w_last_10s']:.2g} rad/s over the last 10 s). Under the paper's "
+            "persistent tau_ex it does not vanish; it stays within the comparison bound of (30) and ends within "
+            f"the ultimate bound sup |P| / Dw = {paper_r['ultimate_bound_sup_P_over_Dw_after_5s']:.3g} rad/s "
+            f"(measured {paper_r['max_abs_omega_w_last_10s']:.2g} rad/s over the last 10 s)"
         ),
         examples=2,
         evidence=results,

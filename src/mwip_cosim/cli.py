@@ -235,12 +235,16 @@ def cmd_verify(out: str, profile: str | None, seed: int, box: str, X: list[str],
     from verification.box import UncertaintyBox
     from verification.runner import verdict_table
 
+    try:
+        parsed_box = UncertaintyBox.parse(box) if box else None
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     progress = None if quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     summary = verify(
         out,
         profile=profile,
         seed=seed,
-        box=UncertaintyBox.parse(box) if box else None,
+        box=parsed_box,
         fmus_dir=fmus,
         user_X=_parse_X(X),
         progress=progress,

@@ -24,6 +24,7 @@ from mwip.core import (
     PAPER_INITIAL_STATE,
     TRUE,
     TSMC_NDO_GAINS,
+    Inertia,
     MwipParams,
     TsmcNdoGains,
     accelerations,
@@ -88,12 +89,12 @@ class ClosedLoop:
     start_time: float = 0.0
 
     @cached_property
-    def k(self):
+    def k(self) -> Inertia:
         """True lumped constants of eq. (3)."""
         return inertia(self.plant)
 
     @cached_property
-    def k_hat(self):
+    def k_hat(self) -> Inertia:
         """Nominal lumped constants of eq. (3)."""
         return inertia(self.nominal)
 
