@@ -68,6 +68,7 @@ def positive_angle(p: MwipParams) -> float:
 
 
 def _d2(p: MwipParams, theta_b: float) -> float:
+    """``m11 + m12 cos theta_b``: D2 of (18) with nominal parameters, Q of (30) with true ones (row 2 of M)."""
     m11, _, d2, _ = mass_matrix(inertia(p), math.cos(theta_b))
     return d2
 
@@ -173,11 +174,7 @@ def claim_q_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
         The verdict, with hypothesis's shrunk counterexample where Q <= 0.
     """
     angles = st.floats(-math.pi, math.pi)
-
-    def q(p: MwipParams, theta_b: float) -> float:
-        k = inertia(p)
-        return k.m11 + k.m12 * math.cos(theta_b)
-
+    q = _d2
     runs = {
         "nominal": run_property(angles, lambda th: -q(NOMINAL, th), profile, seed),
         "true": run_property(angles, lambda th: -q(TRUE, th), profile, seed + 1),
