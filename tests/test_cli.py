@@ -64,8 +64,13 @@ def test_build_fmus_script_from_the_tree(tmp_path):
         [sys.executable, str(ROOT / "build_fmus.py"), "--out", str(tmp_path)], capture_output=True, text=True
     )
     assert p.returncode == 0, p.stderr
-    assert sorted(f.name for f in tmp_path.glob("*.fmu")) == ["MwipPlant.fmu", "TsmcNdoController.fmu"]
-    assert p.stdout.count("fmpy validate: no problems") == 2
+    assert sorted(f.name for f in tmp_path.glob("*.fmu")) == [
+        "LqrController.fmu",
+        "MwipPlant.fmu",
+        "TsmcController.fmu",
+        "TsmcNdoController.fmu",
+    ]
+    assert p.stdout.count("fmpy validate: no problems") == 4
 
 
 def test_validate_command(fmus):
@@ -74,7 +79,7 @@ def test_validate_command(fmus):
     assert "MwipPlant.fmu: no problems" in p.stdout
 
 
-@pytest.mark.parametrize("model", ["MwipPlant", "TsmcNdoController"])
+@pytest.mark.parametrize("model", ["MwipPlant", "TsmcNdoController", "TsmcController", "LqrController"])
 def test_fmpy_simulate_each_fmu_alone(fmus, tmp_path, model):
     """`fmpy simulate X.fmu --output-file r.csv` with the defaults gives a meaningful result."""
     out = tmp_path / f"{model}.csv"
@@ -92,7 +97,10 @@ def test_fmpy_simulate_each_fmu_alone(fmus, tmp_path, model):
         assert last["fallen"] == "True" and abs(float(last["theta_b"])) == pytest.approx(np.pi / 2)
     else:
         first = dict(zip(names, lines[1].split(",")))
-        assert float(first["u"]) == pytest.approx(-83.268, abs=1e-3)
+        u0 = {"TsmcNdoController": -83.268, "LqrController": -167.9356}.get(model)
+        if u0 is not None:
+            assert float(first["u"]) == pytest.approx(u0, abs=1e-3)
+        assert all(np.isfinite(float(x)) for x in lines[-1].split(",")[1:])
 
 
 @pytest.mark.parametrize(

@@ -11,7 +11,8 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 pytestmark = pytest.mark.integration
-FMUS = ("MwipPlant", "TsmcNdoController")
+FMUS = ("MwipPlant", "TsmcNdoController", "TsmcController", "LqrController")
+CONTROLLERS = FMUS[1:]
 
 
 @pytest.mark.parametrize("model", FMUS)
@@ -46,9 +47,15 @@ def test_output_dependencies(fmus):
     assert {u.variable.name: u.dependencies for u in plant.outputs} == {
         name: [] for name in ("theta_w", "omega_w", "theta_b", "omega_b", "fallen")
     }
-    ctrl = read_model_description(str(fmus / "TsmcNdoController.fmu"))
-    for unknown in ctrl.outputs:
-        assert [d.name for d in unknown.dependencies] == ["omega_w", "theta_b", "omega_b"]
+    expected = {
+        "TsmcNdoController": ["omega_w", "theta_b", "omega_b"],
+        "TsmcController": ["theta_b", "omega_b"],
+        "LqrController": ["omega_w", "theta_b", "omega_b"],
+    }
+    for model, deps in expected.items():
+        ctrl = read_model_description(str(fmus / f"{model}.fmu"))
+        for unknown in ctrl.outputs:
+            assert [d.name for d in unknown.dependencies] == deps, model
 
 
 def test_interface_names(fmus):
@@ -97,3 +104,26 @@ def test_fmu_bundles_the_core_under_a_hashed_name(fmus):
         names = zf.namelist()
     assert f"resources/mwip_{source_tag()}/core/model.py" in names
     assert not any(n.startswith("resources/mwip/") for n in names)
+
+
+@pytest.mark.parametrize("model", CONTROLLERS)
+def test_controllers_are_drop_in(fmus, model):
+    """Every controller FMU has exactly the inputs and outputs of TsmcNdoController.fmu, in the same order."""
+
+    def io(name):
+        md = read_model_description(str(fmus / f"{name}.fmu"))
+        return [(v.name, v.causality, v.unit) for v in md.modelVariables if v.causality in ("input", "output")]
+
+    assert io(model) == io("TsmcNdoController")
+
+
+def test_baseline_parameters(fmus):
+    tsmc = read_model_description(str(fmus / "TsmcController.fmu"))
+    start = {v.name: float(v.start) for v in tsmc.modelVariables if v.causality == "parameter"}
+    assert {k: start[k] for k in ("F_ratio", "Gamma", "D", "c", "phi", "Tf")} == {
+        "F_ratio": 0.7, "Gamma": 3.0, "D": 0.3, "c": 3.0, "phi": 0.05, "Tf": 1.0,
+    }  # fmt: skip
+    assert "reconstruct" in tsmc.description.lower()
+    lqr = read_model_description(str(fmus / "LqrController.fmu"))
+    start = {v.name: float(v.start) for v in lqr.modelVariables if v.causality == "parameter"}
+    assert (start["K1"], start["K2"], start["K3"]) == (-43.141, -962.2, -255.2)

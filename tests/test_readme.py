@@ -13,7 +13,7 @@ README = (ROOT / "README.md").read_text()
 
 
 @pytest.mark.integration
-@pytest.mark.parametrize("model", ["MwipPlant", "TsmcNdoController"])
+@pytest.mark.parametrize("model", ["MwipPlant", "TsmcNdoController", "TsmcController", "LqrController"])
 def test_variable_table_matches_the_fmu(fmus, model):
     assert variables_markdown(fmus / f"{model}.fmu") in README, (
         f"README's table of {model}.fmu is stale; regenerate it with mwip_cosim.build.variables_markdown"

@@ -45,6 +45,8 @@ class FmuSpec:
 FMUS: tuple[FmuSpec, ...] = (
     FmuSpec("MwipPlant", "fmi.plant"),
     FmuSpec("TsmcNdoController", "fmi.tsmc_ndo"),
+    FmuSpec("TsmcController", "fmi.tsmc"),
+    FmuSpec("LqrController", "fmi.lqr"),
 )
 
 

@@ -10,6 +10,8 @@ from .master import Connection, CosimError, CosimResult, simulate
 #: Controller FMUs by the name ``--controller`` takes.
 CONTROLLERS: dict[str, str] = {
     "tsmc-ndo": "TsmcNdoController.fmu",
+    "tsmc": "TsmcController.fmu",
+    "lqr": "LqrController.fmu",
 }
 
 PLANT_FMU = "MwipPlant.fmu"

@@ -10,7 +10,7 @@ References
    Disturbance Observer", Math. Probl. Eng. 2014, Article ID 284216.
 """
 
-from .control import nominal_body_dynamics, switching_gain, tsmc_ndo_torque
+from .control import lqr_torque, nominal_body_dynamics, switching_gain, tsmc_ndo_torque, tsmc_torque
 from .model import (
     FALL_ANGLE,
     accelerations,
@@ -33,19 +33,29 @@ from .observer import (
     observer_trapezoid_step,
 )
 from .params import (
+    LQR_GAINS,
     NOMINAL,
     PAPER_DISTURBANCE,
     PAPER_INITIAL_STATE,
     TRUE,
+    TSMC_GAINS,
     TSMC_NDO_GAINS,
     Inertia,
+    LqrGains,
     MwipParams,
+    TsmcGains,
     TsmcNdoGains,
     inertia,
 )
 from .surface import cubic_coefficients, reference_trajectory, sat, sliding_surface, switching
 
 __all__ = [
+    "LQR_GAINS",
+    "TSMC_GAINS",
+    "LqrGains",
+    "TsmcGains",
+    "lqr_torque",
+    "tsmc_torque",
     "FALL_ANGLE",
     "NOMINAL",
     "PAPER_DISTURBANCE",

@@ -15,10 +15,10 @@ References
 
 from __future__ import annotations
 
-from .control import tsmc_ndo_torque
+from .control import lqr_torque, tsmc_ndo_torque, tsmc_torque
 from .model import plant_advance
 from .observer import disturbance_estimate, initial_observer_state, observer_trapezoid_step
-from .params import MwipParams, TsmcNdoGains, inertia
+from .params import LqrGains, MwipParams, TsmcGains, TsmcNdoGains, inertia
 from .surface import cubic_coefficients, reference_trajectory
 
 State = tuple[float, float, float, float]
@@ -93,7 +93,101 @@ class PlantModel:
         return self.t_fall is not None
 
 
-class TsmcNdoController:
+class SampledController:
+    """What every controller of the MWIP shares: sampled inputs, cached outputs, the cubic latched at the start.
+
+    At a communication point ``t_k`` the inputs ``(theta_w, omega_w, theta_b,
+    omega_b)`` are the plant's samples; :meth:`outputs` returns
+    ``(u, S, tau_d1_hat, tau_d2_hat, v)`` computed from them (direct
+    feedthrough), and :meth:`step` moves to ``t_k + h``. Until the first step,
+    the cubic of eq. (33) follows the current inputs: they are the inputs at
+    the start time, and the first step freezes it.
+
+    Parameters
+    ----------
+    Tf : float or None
+        End time of the cubic [s]; None for a law without one.
+    start_time : float
+        Start time [s]; ``v`` is evaluated at ``t - start_time``.
+    inputs : tuple of float
+        Initial input values.
+    """
+
+    def __init__(self, Tf: float | None, start_time: float, inputs: State) -> None:
+        self.Tf = Tf
+        self.start_time = start_time
+        self.t = start_time
+        self.inputs = [float(x) for x in inputs]
+        self.coefficients: tuple[float, float, float, float] | None = None
+        self._outputs: tuple[float, float, float, float, float] | None = None
+
+    def set_input(self, index: int, value: float) -> None:
+        """Set input ``index`` (0 ``theta_w``, 1 ``omega_w``, 2 ``theta_b``, 3 ``omega_b``).
+
+        Parameters
+        ----------
+        index : int
+            Input position.
+        value : float
+            New value, in rad or rad/s.
+        """
+        self.inputs[index] = value
+        self._outputs = None
+
+    def outputs(self) -> tuple[float, float, float, float, float]:
+        """Outputs at the current time from the current inputs.
+
+        Returns
+        -------
+        tuple of float
+            ``(u [N.m], S [rad/s], tau_d1_hat [N.m], tau_d2_hat [N.m], v [rad])``.
+        """
+        if self._outputs is None:
+            self._outputs = self._evaluate()
+        return self._outputs
+
+    @property
+    def started(self) -> bool:
+        """True once the first step has been taken."""
+        return self.coefficients is not None
+
+    def reference(self) -> tuple[float, float, float]:
+        """``(v, v', v'')`` of eq. (32) now: the latched cubic, or before the first step the inputs' one.
+
+        Returns
+        -------
+        tuple of float
+            The augmenting function and its derivatives.
+        """
+        coefficients = self.coefficients or cubic_coefficients(self.inputs[2], self.inputs[3], self.Tf)
+        return reference_trajectory(self.t - self.start_time, coefficients, self.Tf)
+
+    def step(self, t: float, h: float) -> None:
+        """Move from the communication point ``t`` to ``t + h``.
+
+        Parameters
+        ----------
+        t : float
+            Current communication point [s].
+        h : float
+            Communication step [s], > 0.
+        """
+        u = self.outputs()[0]
+        if self.coefficients is None:
+            no_cubic = self.Tf is None
+            self.coefficients = (0.0,) * 4 if no_cubic else cubic_coefficients(self.inputs[2], self.inputs[3], self.Tf)
+        self._advance(u, h)
+        self.t = t + h
+        self._outputs = None
+
+    def _evaluate(self) -> tuple[float, float, float, float, float]:
+        raise NotImplementedError
+
+    def _advance(self, u: float, h: float) -> None:
+        """Update the internal state over the step; ``u`` is the torque held over it."""
+
+
+class TsmcNdoController(SampledController):
     """The TSMC-NDO of [1]_ as a sampled-data controller with direct feedthrough.
 
     At a communication point ``t_k`` the inputs ``(theta_w, omega_w, theta_b,
@@ -134,78 +228,86 @@ class TsmcNdoController:
         start_time: float = 0.0,
         inputs: State = (0.0, 0.0, 0.0, 0.0),
     ) -> None:
+        super().__init__(gains.Tf, start_time, inputs)
         self.k_hat = inertia(nominal)
         self.gains = gains
         self.X = gains.X
-        self.start_time = start_time
-        self.t = start_time
-        self.inputs = [float(x) for x in inputs]
-        self.coefficients: tuple[float, float, float, float] | None = None
         self.z: tuple[float, float] = (0.0, 0.0)
         self.last_step: tuple[tuple[float, float, float], float, tuple[float, float], float] | None = None
-        self._outputs: tuple[float, float, float, float, float] | None = None
         self._z_now: tuple[float, float] = (0.0, 0.0)
-
-    def set_input(self, index: int, value: float) -> None:
-        """Set input ``index`` (0 ``theta_w``, 1 ``omega_w``, 2 ``theta_b``, 3 ``omega_b``).
-
-        Parameters
-        ----------
-        index : int
-            Input position.
-        value : float
-            New value, in rad or rad/s.
-        """
-        self.inputs[index] = value
-        self._outputs = None
-
-    def outputs(self) -> tuple[float, float, float, float, float]:
-        """Outputs at the current time from the current inputs.
-
-        Returns
-        -------
-        tuple of float
-            ``(u [N.m], S [rad/s], tau_d1_hat [N.m], tau_d2_hat [N.m], v [rad])``.
-        """
-        if self._outputs is None:
-            self._outputs = self._evaluate()
-        return self._outputs
 
     def _evaluate(self) -> tuple[float, float, float, float, float]:
         _, omega_w, theta_b, omega_b = self.inputs
         g = self.gains
-        if self.coefficients is None:
-            coefficients = cubic_coefficients(theta_b, omega_b, g.Tf)
+        if not self.started:
             z = initial_observer_state(self.X, omega_w, omega_b)
+        elif self.last_step is None:
+            z = self.z
         else:
-            coefficients = self.coefficients
-            if self.last_step is None:
-                z = self.z
-            else:
-                sample0, u0, z0, h = self.last_step
-                z = observer_trapezoid_step(self.k_hat, self.X, sample0, (theta_b, omega_w, omega_b), u0, z0, h)
+            sample0, u0, z0, h = self.last_step
+            z = observer_trapezoid_step(self.k_hat, self.X, sample0, (theta_b, omega_w, omega_b), u0, z0, h)
         self._z_now = z
-        reference = reference_trajectory(self.t - self.start_time, coefficients, g.Tf)
+        reference = self.reference()
         tau_hat = disturbance_estimate(self.X, z, omega_w, omega_b)
         u, S = tsmc_ndo_torque(self.k_hat, theta_b, omega_b, reference, tau_hat, g.c, g.gamma, g.d1, g.d2, g.phi)
         return (u, S, tau_hat[0], tau_hat[1], reference[0])
 
-    def step(self, t: float, h: float) -> None:
-        """Move from the communication point ``t`` to ``t + h``.
-
-        Parameters
-        ----------
-        t : float
-            Current communication point [s].
-        h : float
-            Communication step [s], > 0.
-        """
-        u = self.outputs()[0]
-        if self.coefficients is None:
-            _, _, theta_b, omega_b = self.inputs
-            self.coefficients = cubic_coefficients(theta_b, omega_b, self.gains.Tf)
+    def _advance(self, u: float, h: float) -> None:
         self.z = self._z_now
         _, omega_w, theta_b, omega_b = self.inputs
         self.last_step = ((theta_b, omega_w, omega_b), u, self.z, h)
-        self.t = t + h
-        self._outputs = None
+
+
+class TsmcController(SampledController):
+    """The TSMC baseline of ref. [14] of [1]_ (reconstructed, :func:`~.control.tsmc_torque`), without observer.
+
+    Same interface as :class:`TsmcNdoController`; ``tau_d1_hat = tau_d2_hat = 0``.
+
+    Parameters
+    ----------
+    nominal : MwipParams
+        Nominal model known to the controller.
+    gains : TsmcGains
+        Design parameters.
+    start_time : float, optional
+        Start time [s].
+    inputs : tuple of float, optional
+        Initial input values.
+    """
+
+    def __init__(
+        self, nominal: MwipParams, gains: TsmcGains, start_time: float = 0.0, inputs: State = (0.0, 0.0, 0.0, 0.0)
+    ) -> None:
+        super().__init__(gains.Tf, start_time, inputs)
+        self.k_hat = inertia(nominal)
+        self.gains = gains
+
+    def _evaluate(self) -> tuple[float, float, float, float, float]:
+        g = self.gains
+        reference = self.reference()
+        u, S = tsmc_torque(self.k_hat, self.inputs[2], self.inputs[3], reference, g.c, g.F_ratio, g.D, g.Gamma, g.phi)
+        return (u, S, 0.0, 0.0, reference[0])
+
+
+class LqrController(SampledController):
+    """The LQR baseline of Section 4 of [1]_ (:func:`~.control.lqr_torque`): no surface, no observer, no cubic.
+
+    Same interface as :class:`TsmcNdoController`; ``S``, ``tau_d1_hat``,
+    ``tau_d2_hat`` and ``v`` are 0.
+
+    Parameters
+    ----------
+    gains : LqrGains
+        ``K1, K2, K3``.
+    start_time : float, optional
+        Start time [s].
+    inputs : tuple of float, optional
+        Initial input values.
+    """
+
+    def __init__(self, gains: LqrGains, start_time: float = 0.0, inputs: State = (0.0, 0.0, 0.0, 0.0)) -> None:
+        super().__init__(None, start_time, inputs)
+        self.K = (gains.K1, gains.K2, gains.K3)
+
+    def _evaluate(self) -> tuple[float, float, float, float, float]:
+        return (lqr_torque(self.K, self.inputs[1], self.inputs[2], self.inputs[3]), 0.0, 0.0, 0.0, 0.0)

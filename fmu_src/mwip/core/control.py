@@ -129,3 +129,86 @@ def tsmc_ndo_torque(
     k = switching_gain(k_hat.m11, D2, gamma, d1, d2)
     numerator = f + k_hat.m11 * tau_d_hat[1] - D2 * tau_d_hat[0] + A * (c * omega_b - v_ddot - c * v_dot)
     return (numerator + k * switching(S, phi)) / D2, S
+
+
+def tsmc_torque(
+    k_hat: Inertia,
+    theta_b: float,
+    omega_b: float,
+    reference: tuple[float, float, float],
+    c: float,
+    F_ratio: float,
+    D: float,
+    Gamma: float,
+    phi: float,
+) -> tuple[float, float]:
+    r"""The TSMC baseline of ref. [14] of [1]_, as reconstructed on the surface (23) and the cubic (32).
+
+    With eq. (20) written ``theta_b'' = f + b u + d``, the nominal
+    ``f^ = f / A`` and ``b^ = -D2 / A`` (:func:`nominal_body_dynamics`), and no
+    observer:
+
+    .. math::
+
+        u = \hat b^{-1}\left[-\hat f - c \dot\theta_b + \ddot v + c \dot v - K\,\mathrm{sat}(S/\phi)\right],
+        \quad K = F + D + \Gamma, \quad F = F_{ratio} |\hat f| .
+
+    This is a reconstruction: [1]_ names the parameters (F = 0.7 F^, C = 3,
+    Gamma = 3, D = 0.3, phi = 0.05) but does not restate the law of [14].
+
+    Parameters
+    ----------
+    k_hat : Inertia
+        Nominal lumped constants.
+    theta_b : float
+        Body inclination [rad].
+    omega_b : float
+        Body angular velocity [rad/s].
+    reference : tuple of float
+        ``(v, v', v'')`` of eq. (32).
+    c : float
+        Sliding-surface slope [1/s].
+    F_ratio : float
+        ``F / |f^|``.
+    D : float
+        Disturbance bound [rad/s2].
+    Gamma : float
+        Reaching gain [rad/s2].
+    phi : float
+        Boundary-layer width [rad/s]; 0 gives ``sgn``.
+
+    Returns
+    -------
+    u : float
+        Motor torque [N.m].
+    S : float
+        Sliding variable of eq. (23) [rad/s].
+    """
+    v, v_dot, v_ddot = reference
+    S = sliding_surface(theta_b, omega_b, v, v_dot, c)
+    f, D2, A = nominal_body_dynamics(k_hat, theta_b, omega_b)
+    f_hat, b_hat = f / A, -D2 / A
+    K = F_ratio * abs(f_hat) + D + Gamma
+    return (-f_hat - c * omega_b + v_ddot + c * v_dot - K * switching(S, phi)) / b_hat, S
+
+
+def lqr_torque(K: tuple[float, float, float], omega_w: float, theta_b: float, omega_b: float) -> float:
+    """The LQR baseline of Section 4 of [1]_: ``u = -K x``, ``x = (omega_w, theta_b, omega_b)`` of eq. (4).
+
+    Parameters
+    ----------
+    K : tuple of float
+        ``(K1, K2, K3)``, see :class:`~.params.LqrGains`.
+    omega_w : float
+        Wheel angular velocity [rad/s].
+    theta_b : float
+        Body inclination [rad].
+    omega_b : float
+        Body angular velocity [rad/s].
+
+    Returns
+    -------
+    float
+        Motor torque [N.m].
+    """
+    return -(K[0] * omega_w + K[1] * theta_b + K[2] * omega_b)

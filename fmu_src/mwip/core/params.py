@@ -149,6 +149,59 @@ class TsmcNdoGains:
         return (self.c1, self.c2, self.c3, self.c4)
 
 
+@dataclass(frozen=True)
+class TsmcGains:
+    """Design parameters of the TSMC baseline, ref. [14] of [1]_ (Park and Tsuji 1999), as reconstructed.
+
+    Section 4 of [1]_ gives "F = 0.7 F^, C = 3, Gamma = 3, D = 0.3, phi = 0.05"; the law itself is not
+    restated there. See :func:`~.control.tsmc_torque`.
+
+    Parameters
+    ----------
+    F_ratio : float
+        ``F = F_ratio |f^|``, the bound on the model error of ``f`` [1].
+    Gamma : float
+        Reaching gain [rad/s2].
+    D : float
+        Bound on the unmodelled disturbance ``d`` [rad/s2].
+    c : float
+        Sliding-surface slope of eq. (23) [1/s].
+    phi : float
+        Boundary-layer width [rad/s].
+    Tf : float
+        End time of the augmenting cubic, eq. (32) [s].
+    """
+
+    F_ratio: float = 0.7
+    Gamma: float = 3.0
+    D: float = 0.3
+    c: float = 3.0
+    phi: float = 0.05
+    Tf: float = 1.0
+
+
+@dataclass(frozen=True)
+class LqrGains:
+    """The LQR baseline of Section 4 of [1]_: ``u = -(K1 omega_w + K2 theta_b + K3 omega_b)``.
+
+    The OCR dropped the decimal points; ``K = [-43.141, -962.2, -255.2]`` is the only
+    placement that stabilises and gives ``u(0) = -168 N.m`` as in Fig. 5 (EQUATIONS.md).
+
+    Parameters
+    ----------
+    K1 : float
+        Gain on ``omega_w`` [N.m.s/rad].
+    K2 : float
+        Gain on ``theta_b`` [N.m/rad].
+    K3 : float
+        Gain on ``omega_b`` [N.m.s/rad].
+    """
+
+    K1: float = -43.141
+    K2: float = -962.2
+    K3: float = -255.2
+
+
 #: The true plant of Table 2 of [1]_ (mw read as 29.0 kg, see EQUATIONS.md).
 TRUE = MwipParams(mw=29.0, Iw=0.6, r=0.254, mb=310.6, Ib=65.0, l=0.317, Db=0.1, Dw=4.0, g=9.81)
 
@@ -158,6 +211,10 @@ NOMINAL = MwipParams(mw=29.0, Iw=0.6, r=0.254, mb=210.6, Ib=55.0, l=0.267, Db=0.
 
 #: Table 3 of [1]_.
 TSMC_NDO_GAINS = TsmcNdoGains()
+
+#: Section 4 of [1]_: the TSMC baseline and the LQR baseline.
+TSMC_GAINS = TsmcGains()
+LQR_GAINS = LqrGains()
 
 #: Section 4 of [1]_: ``(theta_w, omega_w, theta_b, omega_b)`` at t = 0.
 PAPER_INITIAL_STATE = (0.0, 0.0, -10.0 * math.pi / 180.0, 0.0)

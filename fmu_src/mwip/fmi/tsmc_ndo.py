@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 from ..core.components import TsmcNdoController as TsmcNdoCore
-from ..core.params import NOMINAL, PAPER_INITIAL_STATE, TSMC_NDO_GAINS, MwipParams, TsmcNdoGains
-from .slave import MwipSlave
+from ..core.params import TSMC_NDO_GAINS, TsmcNdoGains
+from .controller import ControllerSlave
 
-_INPUTS = ("theta_w", "omega_w", "theta_b", "omega_b")
 #: The law uses no wheel angle; every output depends on these inputs at the same instant.
 _FEEDTHROUGH = ("omega_w", "theta_b", "omega_b")
 
 
-class TsmcNdoController(MwipSlave):
+class TsmcNdoController(ControllerSlave):
     """Terminal sliding mode control with the nonlinear disturbance observer, eqs. (13)-(34).
 
     ``u`` has direct feedthrough: once the inputs at ``t_k`` are set, ``u`` is
@@ -33,18 +32,7 @@ class TsmcNdoController(MwipSlave):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
-        self._inputs = list(PAPER_INITIAL_STATE)
-        nominal_docs = {
-            "mw": ("kg", "Nominal wheel mass, Table 2"),
-            "Iw": ("kg.m2", "Nominal wheel moment of inertia, Table 2"),
-            "r": ("m", "Nominal wheel radius, Table 2"),
-            "mb": ("kg", "Nominal body mass mb^, Table 2"),
-            "Ib": ("kg.m2", "Nominal body moment of inertia Ib^, Table 2"),
-            "l": ("m", "Nominal axle to centre of gravity l^, Table 2"),
-            "g": ("m/s2", "Gravitational acceleration in Gb^ = mb^ g l^, eq. (3)"),
-        }
-        for name, (unit, text) in nominal_docs.items():
-            self.parameter(name, getattr(NOMINAL, name), unit, text)
+        self.declare_nominal()
         gain_docs = {
             "gamma": ("kg2.m4/s2", "Reaching gain gamma > 0 of k = gamma + m11 d2 + D2 d1, eq. (26), Table 3"),
             "c": ("1/s", "Slope c of the surface S = omega_b + c theta_b - v' - c v, eq. (23), Table 3"),
@@ -59,57 +47,39 @@ class TsmcNdoController(MwipSlave):
         }
         for name, (unit, text) in gain_docs.items():
             self.parameter(name, getattr(TSMC_NDO_GAINS, name), unit, text)
-        input_docs = (
-            ("rad", "Wheel rotation angle theta_w, eq. (4) (unused by the law (25): uniform controller interface)"),
-            ("rad/s", "Wheel angular velocity d(theta_w)/dt, in tau_d_hat = z + X dq/dt, eq. (13)"),
-            ("rad", "Body inclination theta_b, eqs. (23), (25)"),
-            ("rad/s", "Body angular velocity d(theta_b)/dt, eqs. (13), (23), (25)"),
+        self.declare_io(
+            (
+                "Wheel rotation angle theta_w, eq. (4) (unused by the law (25): uniform controller interface)",
+                "Wheel angular velocity d(theta_w)/dt, in tau_d_hat = z + X dq/dt, eq. (13)",
+                "Body inclination theta_b, eqs. (23), (25)",
+                "Body angular velocity d(theta_b)/dt, eqs. (13), (23), (25)",
+            ),
+            (
+                "Wheel motor torque u of eq. (25) with sat (34), held over [t_k, t_k+h)",
+                "Sliding variable S, eq. (23)",
+                "Disturbance estimate tau_d_hat[0] = z1 + (X dq/dt)[0], eq. (13)",
+                "Disturbance estimate tau_d_hat[1] = z2 + (X dq/dt)[1], eq. (13)",
+                "Augmenting function v(t), eq. (32)",
+            ),
+            _FEEDTHROUGH,
         )
-        for i, (name, (unit, text)) in enumerate(zip(_INPUTS, input_docs)):
-            self.input(
-                name,
-                unit,
-                f"{text}; start value: the paper's initial state",
-                (lambda i=i: self._inputs[i]),
-                (lambda v, i=i: self._set_input(i, v)),
-            )
-        outputs = (
-            ("u", "N.m", "Wheel motor torque u of eq. (25) with sat (34), held over [t_k, t_k+h)"),
-            ("S", "rad/s", "Sliding variable S, eq. (23)"),
-            ("tau_d1_hat", "N.m", "Disturbance estimate tau_d_hat[0] = z1 + (X dq/dt)[0], eq. (13)"),
-            ("tau_d2_hat", "N.m", "Disturbance estimate tau_d_hat[1] = z2 + (X dq/dt)[1], eq. (13)"),
-            ("v", "rad", "Augmenting function v(t), eq. (32)"),
-        )
-        for i, (name, unit, text) in enumerate(outputs):
-            self.output(name, unit, text, (lambda i=i: self.core.outputs()[i]), depends_on=_FEEDTHROUGH)
-
-    def _set_input(self, index: int, value: float) -> None:
-        self._inputs[index] = value
-        if self._core is not None:
-            self._core.set_input(index, value)
 
     def build_core(self) -> TsmcNdoCore:
         """Build the controller from the current parameters and inputs."""
         p = self.params
-        nominal = MwipParams(**{name: p.get(name, 0.0) for name in MwipParams.__dataclass_fields__})
         gains = TsmcNdoGains(**{name: p[name] for name in TsmcNdoGains.__dataclass_fields__})
-        return TsmcNdoCore(nominal, gains, start_time=self.start_time, inputs=tuple(self._inputs))
+        return TsmcNdoCore(self.nominal(), gains, start_time=self.start_time, inputs=tuple(self._inputs))
 
     def check_parameters(self) -> list[str]:
         """Finite parameters; positive nominal masses, inertias, lengths, gamma, c, phi, Tf."""
         problems = super().check_parameters()
-        for name in ("mw", "Iw", "r", "mb", "Ib", "l", "gamma", "c", "phi", "Tf"):
+        for name in ("gamma", "c", "phi", "Tf"):
             if not self.params[name] > 0.0:
                 problems.append(f"parameter {name} = {self.params[name]!r} must be > 0")
-        for name in ("d1", "d2", "c1", "c2", "c3", "c4", "g"):
+        for name in ("d1", "d2", "c1", "c2", "c3", "c4"):
             if not self.params[name] >= 0.0:
                 problems.append(f"parameter {name} = {self.params[name]!r} must be >= 0")
         p = self.params
         if p["c1"] * p["c4"] - p["c2"] * p["c3"] == 0.0:
             problems.append("observer gain X = [[c1, c2], [c3, c4]] is singular; eq. (15) needs it invertible")
         return problems
-
-    def step(self, current_time: float, step_size: float) -> bool:
-        """Move the controller to ``current_time + step_size``."""
-        self.core.step(current_time, step_size)
-        return True

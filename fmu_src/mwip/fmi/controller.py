@@ -1,0 +1,108 @@
+"""What the three controller FMUs share: the same inputs and outputs, and the nominal model.
+
+A user swaps ``TsmcNdoController.fmu``, ``TsmcController.fmu`` and
+``LqrController.fmu`` without touching the connections: inputs
+``theta_w, omega_w, theta_b, omega_b`` (start values: the paper's initial
+state), outputs ``u, S, tau_d1_hat, tau_d2_hat, v``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from ..core.params import NOMINAL, PAPER_INITIAL_STATE, MwipParams
+from .slave import MwipSlave
+
+INPUTS = ("theta_w", "omega_w", "theta_b", "omega_b")
+INPUT_UNITS = ("rad", "rad/s", "rad", "rad/s")
+OUTPUTS = ("u", "S", "tau_d1_hat", "tau_d2_hat", "v")
+OUTPUT_UNITS = ("N.m", "rad/s", "N.m", "N.m", "rad")
+
+#: The nominal model's parameters (Table 2), shared by the TSMC and TSMC-NDO FMUs.
+NOMINAL_DOCS = {
+    "mw": ("kg", "Nominal wheel mass, Table 2"),
+    "Iw": ("kg.m2", "Nominal wheel moment of inertia, Table 2"),
+    "r": ("m", "Nominal wheel radius, Table 2"),
+    "mb": ("kg", "Nominal body mass mb^, Table 2"),
+    "Ib": ("kg.m2", "Nominal body moment of inertia Ib^, Table 2"),
+    "l": ("m", "Nominal axle to centre of gravity l^, Table 2"),
+    "g": ("m/s2", "Gravitational acceleration in Gb^ = mb^ g l^, eq. (3)"),
+}
+
+
+class ControllerSlave(MwipSlave):
+    """Base of the controller FMUs: a core :class:`~mwip.core.components.SampledController` behind the common I/O.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed on to :class:`pythonfmu.Fmi2Slave` by the FMU runtime.
+    """
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self._inputs = list(PAPER_INITIAL_STATE)
+
+    def declare_nominal(self) -> None:
+        """Declare the nominal-model parameters of :data:`NOMINAL_DOCS`."""
+        for name, (unit, text) in NOMINAL_DOCS.items():
+            self.parameter(name, getattr(NOMINAL, name), unit, text)
+
+    def nominal(self) -> MwipParams:
+        """The nominal model from the parameters (no friction: it is part of the lumped disturbance).
+
+        Returns
+        -------
+        MwipParams
+            The model.
+        """
+        return MwipParams(**{name: self.params[name] for name in NOMINAL_DOCS}, Db=0.0, Dw=0.0)
+
+    def declare_io(self, input_texts: Sequence[str], output_texts: Sequence[str], feedthrough: Sequence[str]) -> None:
+        """Declare the four inputs and five outputs.
+
+        Parameters
+        ----------
+        input_texts : sequence of str
+            Descriptions of the inputs, citing the paper.
+        output_texts : sequence of str
+            Descriptions of the outputs.
+        feedthrough : sequence of str
+            The inputs the outputs depend on at the same instant.
+        """
+        for i, (name, unit, text) in enumerate(zip(INPUTS, INPUT_UNITS, input_texts)):
+            self.input(
+                name,
+                unit,
+                f"{text}; start value: the paper's initial state",
+                (lambda i=i: self._inputs[i]),
+                (lambda v, i=i: self._set_input(i, v)),
+            )
+        for i, (name, unit, text) in enumerate(zip(OUTPUTS, OUTPUT_UNITS, output_texts)):
+            self.output(name, unit, text, (lambda i=i: self.core.outputs()[i]), depends_on=feedthrough)
+
+    def _set_input(self, index: int, value: float) -> None:
+        self._inputs[index] = value
+        if self._core is not None:
+            self._core.set_input(index, value)
+
+    def check_parameters(self) -> list[str]:
+        """Finite parameters, and a physical nominal model where there is one.
+
+        Returns
+        -------
+        list of str
+            The problems.
+        """
+        problems = super().check_parameters()
+        for name in ("mw", "Iw", "r", "mb", "Ib", "l"):
+            if name in self.params and not self.params[name] > 0.0:
+                problems.append(f"parameter {name} = {self.params[name]!r} must be > 0")
+        if "g" in self.params and not self.params["g"] >= 0.0:
+            problems.append(f"parameter g = {self.params['g']!r} must be >= 0")
+        return problems
+
+    def step(self, current_time: float, step_size: float) -> bool:
+        """Move the controller to ``current_time + step_size``."""
+        self.core.step(current_time, step_size)
+        return True

@@ -1,0 +1,80 @@
+"""``TsmcController.fmu``: the TSMC baseline of ref. [14] of Ri et al. (2014), reconstructed, as an FMI 2.0 FMU."""
+
+from __future__ import annotations
+
+from ..core.components import TsmcController as TsmcCore
+from ..core.params import TSMC_GAINS, TsmcGains
+from .controller import ControllerSlave
+
+#: The law uses theta_b and omega_b only.
+_FEEDTHROUGH = ("theta_b", "omega_b")
+
+
+class TsmcController(ControllerSlave):
+    """The TSMC of Park and Tsuji (ref. [14] of the paper) on the surface (23) and the cubic (32): a reconstruction.
+
+    Section 4 of the paper gives the parameters (F = 0.7 F^, C = 3, Gamma = 3, D = 0.3, phi = 0.05) but not the
+    law; this FMU implements the reconstruction of EQUATIONS.md, see :func:`mwip.core.control.tsmc_torque`.
+    Drop-in replacement for ``TsmcNdoController.fmu``: same inputs and outputs; no observer, so
+    ``tau_d1_hat = tau_d2_hat = 0``.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed on to :class:`pythonfmu.Fmi2Slave` by the FMU runtime.
+    """
+
+    description = (
+        "TSMC baseline (ref. [14] of Ri et al., Math. Probl. Eng. 2014, 284216; Park and Tsuji 1999), "
+        "RECONSTRUCTED: the paper gives its parameters, not its law. Surface (23), cubic (32)-(33), sat (34), "
+        "nominal model of Table 2, no disturbance observer."
+    )
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.declare_nominal()
+        docs = {
+            "F_ratio": (
+                "1",
+                "F = F_ratio |f^|: bound on the error of f in theta_b'' = f + b u + d, eq. (20)",
+            ),
+            "Gamma": ("rad/s2", "Reaching gain Gamma of K = F + D + Gamma, Section 4 (ref. [14])"),
+            "D": ("rad/s2", "Bound D on the disturbance d of eq. (20), Section 4 (ref. [14])"),
+            "c": ("1/s", "Slope c of the surface S = omega_b + c theta_b - v' - c v, eq. (23), Section 4"),
+            "phi": ("rad/s", "Boundary-layer width phi of sat(S/phi), eq. (34), Section 4"),
+            "Tf": ("s", "End time Tf of the augmenting cubic v(t), eq. (32)"),
+        }
+        for name, (unit, text) in docs.items():
+            self.parameter(name, getattr(TSMC_GAINS, name), unit, text)
+        self.declare_io(
+            (
+                "Wheel rotation angle theta_w, eq. (4) (unused by the law: uniform controller interface)",
+                "Wheel angular velocity d(theta_w)/dt, eq. (4) (unused by the law: uniform controller interface)",
+                "Body inclination theta_b, eqs. (20), (23)",
+                "Body angular velocity d(theta_b)/dt, eqs. (20), (23)",
+            ),
+            (
+                "Wheel motor torque u of the reconstructed TSMC law with sat, eq. (34), held over [t_k, t_k+h)",
+                "Sliding variable S, eq. (23)",
+                "Always 0: the TSMC has no disturbance observer, eq. (13) (uniform controller interface)",
+                "Always 0: the TSMC has no disturbance observer, eq. (13) (uniform controller interface)",
+                "Augmenting function v(t), eq. (32)",
+            ),
+            _FEEDTHROUGH,
+        )
+
+    def build_core(self) -> TsmcCore:
+        """Build the controller from the current parameters and inputs."""
+        gains = TsmcGains(**{name: self.params[name] for name in TsmcGains.__dataclass_fields__})
+        return TsmcCore(self.nominal(), gains, start_time=self.start_time, inputs=tuple(self._inputs))
+
+    def check_parameters(self) -> list[str]:
+        """Finite parameters; positive nominal model, c, phi, Tf; non-negative F_ratio, D, Gamma."""
+        problems = super().check_parameters()
+        for name in ("c", "phi", "Tf"):
+            if not self.params[name] > 0.0:
+                problems.append(f"parameter {name} = {self.params[name]!r} must be > 0")
+        for name in ("F_ratio", "D", "Gamma"):
+            if not self.params[name] >= 0.0:
+                problems.append(f"parameter {name} = {self.params[name]!r} must be >= 0")
+        return problems

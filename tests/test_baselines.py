@@ -1,0 +1,72 @@
+"""The baseline controllers (TSMC of ref. [14], reconstructed; LQR) in the core and as drop-in FMUs."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from mwip.core import (
+    LQR_GAINS,
+    NOMINAL,
+    PAPER_INITIAL_STATE,
+    TSMC_GAINS,
+    accelerations,
+    cubic_coefficients,
+    inertia,
+    nominal_body_dynamics,
+    reference_trajectory,
+    switching,
+    tsmc_torque,
+)
+from mwip_cosim.metrics import late_max_abs
+from mwip_cosim.scenario import simulate_closed_loop
+
+
+@given(
+    theta_b=st.floats(-1.2, 1.2),
+    omega_b=st.floats(-3, 3),
+    omega_w=st.floats(-10, 10),
+    t=st.floats(0, 2),
+    theta0=st.floats(-0.5, 0.5),
+    omega0=st.floats(-1, 1),
+)
+def test_tsmc_gives_reaching_dynamics_on_the_nominal_plant(theta_b, omega_b, omega_w, t, theta0, omega0):
+    """On the nominal frictionless plant (f = f^, b = b^, d = 0), S' = -K sat(S/phi), S' from eq. (4)."""
+    g = TSMC_GAINS
+    k = inertia(NOMINAL)
+    ref = reference_trajectory(t, cubic_coefficients(theta0, omega0, g.Tf), g.Tf)
+    u, S = tsmc_torque(k, theta_b, omega_b, ref, g.c, g.F_ratio, g.D, g.Gamma, g.phi)
+    _, alpha_b = accelerations(k, 0.0, 0.0, theta_b, omega_w, omega_b, u)
+    S_dot = alpha_b + g.c * omega_b - ref[2] - g.c * ref[1]
+    f, _, A = nominal_body_dynamics(k, theta_b, omega_b)
+    K = g.F_ratio * abs(f / A) + g.D + g.Gamma
+    assert S_dot == pytest.approx(-K * switching(S, g.phi), abs=1e-8 * (1 + abs(u)))
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize(("controller", "u0"), [("tsmc", None), ("lqr", -167.9356)])
+def test_baselines_balance_the_paper_scenario(fmus, controller, u0):
+    """Both baselines keep the body up; the paper ranks LQR worst and TSMC-NDO best in precision."""
+    r = simulate_closed_loop(fmus, controller, stop_time=30.0, step=1e-3)
+    assert r.completed and not r["plant.fallen"].any()
+    late = late_max_abs(r["time"], r["plant.theta_b"])
+    ndo = simulate_closed_loop(fmus, "tsmc-ndo", stop_time=30.0, step=1e-3)
+    assert late > late_max_abs(ndo["time"], ndo["plant.theta_b"])
+    if u0 is not None:
+        assert r["controller.u"][0] == pytest.approx(u0, abs=1e-3)  # Fig. 5: u(0) = -168 N.m
+    if controller == "lqr":
+        K = (LQR_GAINS.K1, LQR_GAINS.K2, LQR_GAINS.K3)
+        x = (r["plant.omega_w"][7], r["plant.theta_b"][7], r["plant.omega_b"][7])
+        assert r["controller.u"][7] == pytest.approx(-sum(a * b for a, b in zip(K, x)), rel=1e-12)
+
+
+@pytest.mark.integration
+def test_tsmc_starts_on_the_surface(fmus):
+    r = simulate_closed_loop(fmus, "tsmc", stop_time=0.01, step=1e-3)
+    assert r["controller.S"][0] == 0.0
+    assert r["controller.v"][0] == PAPER_INITIAL_STATE[2]
+    assert r["controller.tau_d1_hat"][0] == r["controller.tau_d2_hat"][0] == 0.0
+    assert math.isfinite(r["controller.u"][0])
