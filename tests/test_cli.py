@@ -115,3 +115,15 @@ def test_verify_rejects_bad_arguments(tmp_path, args, code, text):
     p = run("verify", "--out", str(tmp_path), "-q", *args)
     assert p.returncode == code
     assert text in p.stderr
+
+
+def test_lqr_command_prints_gains_that_the_fmu_accepts(fmus, tmp_path):
+    p = run("lqr", "--Q", "1,1000,10", "--R", "1")
+    assert p.returncode == 0, p.stderr
+    sets = p.stdout.strip().splitlines()[-1].split()
+    out = tmp_path / "lqr.csv"
+    q = run(
+        "simulate", "--fmus", str(fmus), "--controller", "lqr", "--stop-time", "5", "-q", "--output", str(out), *sets
+    )
+    assert q.returncode == 0, q.stderr
+    assert "did not fall" in q.stdout

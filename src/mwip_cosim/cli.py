@@ -257,6 +257,39 @@ def cmd_verify(out: str, profile: str | None, seed: int, box: str, X: list[str],
     return 0
 
 
+def cmd_lqr(Q: str, R: float, model: str) -> int:
+    """``mwip-cosim lqr``: the LQR gain of the linearised model for given weights (python-control).
+
+    Parameters
+    ----------
+    Q : str
+        Diagonal of Q, ``"q1,q2,q3"`` for ``x = (omega_w, theta_b, omega_b)``.
+    R : float
+        Input weight.
+    model : str
+        ``nominal`` or ``true``: the model to linearise.
+
+    Returns
+    -------
+    int
+        Exit code.
+    """
+    from mwip.core import NOMINAL, TRUE
+
+    from .lqr import lqr_gain
+
+    try:
+        q = [float(v) for v in Q.split(",")]
+    except ValueError:
+        q = []
+    if len(q) != 3 or min(q) < 0 or not R > 0:
+        raise argparse.ArgumentTypeError("--Q needs three non-negative numbers q1,q2,q3 and --R a positive number")
+    K = lqr_gain(q, R, NOMINAL if model == "nominal" else TRUE)
+    print(f"K = [{K[0]:.6g}, {K[1]:.6g}, {K[2]:.6g}]  (u = -K [omega_w, theta_b, omega_b])")
+    print(f"--set controller.K1={K[0]:.10g} --set controller.K2={K[1]:.10g} --set controller.K3={K[2]:.10g}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``mwip-cosim``.
 
@@ -307,6 +340,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default 30)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(execute=cmd_paper)
+
+    p = sub.add_parser("lqr", help="LQR gain of the linearised model for given Q and R (for --controller lqr)")
+    p.add_argument("--Q", default="1,1000,10", help="diagonal of Q for (omega_w, theta_b, omega_b)")
+    p.add_argument("--R", type=float, default=1.0, help="input weight R > 0")
+    p.add_argument("--model", choices=["nominal", "true"], default="nominal", help="model to linearise")
+    p.set_defaults(execute=cmd_lqr)
 
     p = sub.add_parser("verify", help="a machine verdict, with evidence, on every claim of the paper")
     p.add_argument("--out", default="reports/verification", help="output directory (default reports/verification)")
