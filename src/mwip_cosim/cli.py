@@ -158,7 +158,7 @@ def cmd_simulate(
     return 0
 
 
-def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool) -> int:
+def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool, no_studies: bool) -> int:
     """``mwip-cosim paper``: the paper's scenario into ``reports/paper`` (see :func:`mwip_cosim.paper.run_paper`).
 
     Parameters
@@ -173,6 +173,8 @@ def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool) -
         End time [s].
     quiet : bool
         No progress output.
+    no_studies : bool
+        Skip the communication-step and boundary-layer studies.
 
     Returns
     -------
@@ -182,7 +184,9 @@ def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool) -
     from .paper import run_paper
 
     progress = None if quiet else _Progress("paper scenario, TSMC-NDO")
-    summary = run_paper(out, fmus, step=step, stop_time=stop_time, progress=progress, quiet=quiet)
+    summary = run_paper(
+        out, fmus, step=step, stop_time=stop_time, progress=progress, quiet=quiet, studies=not no_studies
+    )
     m = summary["metrics"]
     print(
         f"paper scenario: max|theta_b| over t >= 5 s = {m['late_max_abs_theta_b']:.3e} rad "
@@ -333,12 +337,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(execute=cmd_simulate)
 
-    p = sub.add_parser("paper", help="the paper's scenario: trajectory, figures and summary into reports/paper")
+    p = sub.add_parser("paper", help="the paper's study: 3 controllers, Figs. 2-6, metrics, studies into reports/paper")
     p.add_argument("--out", default="reports/paper", help="output directory (default reports/paper)")
     p.add_argument("--fmus", default="build/fmus", help="FMU directory; built there if missing or stale")
     p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
     p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default 30)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--no-studies", action="store_true", help="skip the step and boundary-layer studies (minutes)")
     p.set_defaults(execute=cmd_paper)
 
     p = sub.add_parser("lqr", help="LQR gain of the linearised model for given Q and R (for --controller lqr)")

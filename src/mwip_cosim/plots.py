@@ -75,6 +75,8 @@ def plot_late_error(
     path: str | Path,
     t_from: float = 5.0,
     label: str = "co-simulation",
+    ref_label: str = "continuous-time reference",
+    title: str | None = None,
 ) -> Path:
     """Plot theta_b after ``t_from`` against the continuous-time reference, on the paper's +-0.015 rad axis.
 
@@ -89,7 +91,11 @@ def plot_late_error(
     t_from : float, optional
         Start of the window [s] (5 s, as Fig. 6 of the paper).
     label : str, optional
-        Legend label of the co-simulation.
+        Legend label of the first curve.
+    ref_label : str, optional
+        Legend label of the second curve.
+    title : str, optional
+        Figure title.
 
     Returns
     -------
@@ -100,15 +106,98 @@ def plot_late_error(
     fig, ax = plt.subplots(figsize=(10, 4), constrained_layout=True)
     m, mr = t >= t_from, t_ref >= t_from
     ax.plot(t[m], theta_b[m], lw=1.0, label=label)
-    ax.plot(t_ref[mr], theta_b_ref[mr], "--", lw=1.0, label="continuous-time reference")
+    ax.plot(t_ref[mr], theta_b_ref[mr], "--", lw=1.0, label=ref_label)
     ax.set_ylim(-0.015, 0.015)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"$\theta_b$ [rad]")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(rf"Late precision: $\theta_b$ after {t_from:g} s (axis of Fig. 6 of the paper)")
+    ax.set_title(title or rf"Late precision: $\theta_b$ after {t_from:g} s (axis of Fig. 6 of the paper)")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_comparison(
+    runs: Mapping[str, tuple[np.ndarray, Mapping[str, np.ndarray]]],
+    key: str,
+    label: str,
+    unit: str,
+    title: str,
+    path: str | Path,
+) -> Path:
+    """One quantity of several runs on one axis (Figs. 2-5 of the paper).
+
+    Parameters
+    ----------
+    runs : mapping of str to (t, columns)
+        Controller name to its trajectory.
+    key : str
+        Column to plot.
+    label, unit : str
+        Axis label and unit.
+    title : str
+        Figure title.
+    path : str or pathlib.Path
+        PNG file.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(9, 4), constrained_layout=True)
+    for (name, (t, columns)), style in zip(runs.items(), ["-", "--", "-", ":"]):
+        ax.plot(t, columns[key], style, lw=1.1, label=name)
+    ax.set(xlabel="time [s]", ylabel=f"{label} [{unit}]", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_study(
+    curves: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    xlabel: str,
+    ylabel: str,
+    title: str,
+    path: str | Path,
+    hlines: Mapping[str, float] | None = None,
+) -> Path:
+    """Log-log curves of a parameter study (communication step, boundary layer).
+
+    Parameters
+    ----------
+    curves : mapping of str to (x, y)
+        Label to data.
+    xlabel, ylabel, title : str
+        Texts.
+    path : str or pathlib.Path
+        PNG file.
+    hlines : mapping of str to float, optional
+        Horizontal reference lines by label.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 4.5), constrained_layout=True)
+    for label, (x, y) in curves.items():
+        ax.loglog(x, y, "o-", label=label)
+    for label, y in (hlines or {}).items():
+        ax.axhline(y, ls=":", lw=0.9, color="k")
+        ax.annotate(label, (ax.get_xlim()[0], y), fontsize=7, va="bottom")
+    ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    path = Path(path)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -26,6 +26,7 @@ from mwip.core import (
     TSMC_NDO_GAINS,
     Inertia,
     MwipParams,
+    TsmcGains,
     TsmcNdoGains,
     accelerations,
     cubic_coefficients,
@@ -36,6 +37,7 @@ from mwip.core import (
     observer_rhs,
     reference_trajectory,
     tsmc_ndo_torque,
+    tsmc_torque,
 )
 
 #: Columns of :class:`ReferenceResult`.
@@ -79,6 +81,9 @@ class ClosedLoop:
         function off (``v = 0``).
     start_time : float
         Time at which ``v`` starts [s].
+    tsmc : TsmcGains or None
+        If given, the loop runs the TSMC baseline (:func:`mwip.core.tsmc_torque`)
+        instead of the TSMC-NDO; the observer state is still integrated, unused.
     """
 
     plant: MwipParams
@@ -87,6 +92,7 @@ class ClosedLoop:
     disturbance: tuple[float, float, float]
     coefficients: tuple[float, float, float, float]
     start_time: float = 0.0
+    tsmc: TsmcGains | None = None
 
     @cached_property
     def k(self) -> Inertia:
@@ -114,6 +120,11 @@ class ClosedLoop:
             ``(u, S, tau_d_hat, v)``.
         """
         g = self.gains
+        if self.tsmc is not None:
+            b = self.tsmc
+            reference = reference_trajectory(t - self.start_time, self.coefficients, b.Tf)
+            u, S = tsmc_torque(self.k_hat, y[2], y[3], reference, b.c, b.F_ratio, b.D, b.Gamma, b.phi)
+            return u, S, (0.0, 0.0), reference[0]
         reference = reference_trajectory(t - self.start_time, self.coefficients, g.Tf)
         tau_hat = disturbance_estimate(g.X, (y[4], y[5]), y[1], y[3])
         u, S = tsmc_ndo_torque(self.k_hat, y[2], y[3], reference, tau_hat, g.c, g.gamma, g.d1, g.d2, g.phi)
@@ -286,6 +297,7 @@ def simulate_reference(
     disturbance: tuple[float, float, float] = PAPER_DISTURBANCE,
     rtol: float = 1e-10,
     atol: float = 1e-12,
+    tsmc: TsmcGains | None = None,
 ) -> ReferenceResult:
     """Integrate the continuous-time closed loop of the paper's scenario, eqs. (4), (13), (16), (25) of [1]_.
 
@@ -308,6 +320,8 @@ def simulate_reference(
         ``(amplitude, omega, phase)`` of eq. (31).
     rtol, atol : float, optional
         Tolerances of the DOP853 integrator.
+    tsmc : TsmcGains, optional
+        Run the TSMC baseline instead of the TSMC-NDO.
 
     Returns
     -------
@@ -320,8 +334,9 @@ def simulate_reference(
         nominal,
         gains,
         tuple(disturbance),
-        cubic_coefficients(initial_state[2], initial_state[3], gains.Tf),
+        cubic_coefficients(initial_state[2], initial_state[3], (tsmc or gains).Tf),
         start_time=float(t_eval[0]),
+        tsmc=tsmc,
     )
     y, _, diverged = loop.integrate(loop.initial(initial_state), t_eval, rtol=rtol, atol=atol)
     if diverged is not None:
