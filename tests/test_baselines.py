@@ -70,3 +70,28 @@ def test_tsmc_starts_on_the_surface(fmus):
     assert r["controller.v"][0] == PAPER_INITIAL_STATE[2]
     assert r["controller.tau_d1_hat"][0] == r["controller.tau_d2_hat"][0] == 0.0
     assert math.isfinite(r["controller.u"][0])
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_paper_comparison_on_cosimulated_results(fmus):
+    """Issue 4, section 4: the ranking and the scales of the paper, measured on the co-simulations at 1 ms."""
+    late = {}
+    for controller in ("lqr", "tsmc", "tsmc-ndo"):
+        r = simulate_closed_loop(fmus, controller, stop_time=30.0, step=1e-3)
+        assert r.completed and not r["plant.fallen"].any(), controller  # all three keep the body up
+        late[controller] = late_max_abs(r["time"], r["plant.theta_b"])
+    assert late["lqr"] > late["tsmc"] > late["tsmc-ndo"]  # LQR has the largest steady error
+    assert late["tsmc-ndo"] * 4 <= late["tsmc"]  # TSMC-NDO at least 4x smaller than TSMC
+    assert 0.003 <= late["tsmc"] <= 0.015  # on Fig. 6's +-0.015 rad scale, and visibly so
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["tsmc", "tsmc-ndo"])
+def test_precision_improves_as_h_shrinks(fmus, controller):
+    errors = []
+    for h in (4e-3, 2e-3, 1e-3):
+        r = simulate_closed_loop(fmus, controller, stop_time=30.0, step=h)
+        errors.append(late_max_abs(r["time"], r["plant.theta_b"]))
+    assert errors[0] > errors[1] > errors[2], errors

@@ -77,7 +77,53 @@ def _stable(result) -> bool:
     )
 
 
-def largest_stable_step(fmus: Path, controller: str, stop_time: float, say: Callable[[str], None]) -> dict:
+class StudyProgress:
+    """A progress bar on stderr for the studies: in place on a terminal, one line per run otherwise.
+
+    Parameters
+    ----------
+    total : int
+        Expected number of runs (the bisection adds a few; the bar stretches).
+    enabled : bool
+        Print nothing if False.
+    """
+
+    def __init__(self, total: int, enabled: bool = True) -> None:
+        import sys
+
+        self.total, self.done, self.enabled = total, 0, enabled
+        self.stream = sys.stderr
+        self.tty = self.stream.isatty()
+
+    def __call__(self, what: str) -> None:
+        """Count one finished run.
+
+        Parameters
+        ----------
+        what : str
+            What the run was.
+        """
+        self.done += 1
+        self.total = max(self.total, self.done)
+        if not self.enabled:
+            return
+        width = 30
+        filled = round(width * self.done / self.total)
+        line = f"studies [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} {what}"
+        if self.tty:
+            print("\r" + line[:110].ljust(110), end="", file=self.stream, flush=True)
+        else:
+            print(line, file=self.stream, flush=True)
+
+    def close(self) -> None:
+        """End the bar's line."""
+        if self.enabled and self.tty:
+            print(file=self.stream, flush=True)
+
+
+def largest_stable_step(
+    fmus: Path, controller: str, stop_time: float, tick: Callable[[str], None] | None = None
+) -> dict:
     """Bisect the number of steps over ``stop_time`` for the largest stable communication step.
 
     "Stable": the body does not fall and the late error max|theta_b| over t >= 5 s stays below
@@ -91,8 +137,8 @@ def largest_stable_step(fmus: Path, controller: str, stop_time: float, say: Call
         ``tsmc`` or ``tsmc-ndo``.
     stop_time : float
         Horizon [s].
-    say : callable
-        Progress lines.
+    tick : callable, optional
+        Called after each run (a :class:`StudyProgress`).
 
     Returns
     -------
@@ -105,6 +151,8 @@ def largest_stable_step(fmus: Path, controller: str, stop_time: float, say: Call
         r = _run(fmus, controller, stop_time / n, stop_time)
         ok = _stable(r)
         runs.append({"step_s": stop_time / n, "stable": ok, "late": late_max_abs(r["time"], r["plant.theta_b"])})
+        if tick is not None:
+            tick(f"{controller}: bisection, h = {stop_time / n * 1e3:.2f} ms, {'stable' if ok else 'unstable'}")
         return ok
 
     n_stable = round(stop_time / 5e-3)  # 5 ms: stable for both (checked below)
@@ -124,7 +172,6 @@ def largest_stable_step(fmus: Path, controller: str, stop_time: float, say: Call
             n_stable = mid
         else:
             n_unstable = mid
-    say(f"  {controller}: largest stable step {stop_time / n_stable * 1e3:.2f} ms")
     return {
         "largest_stable_step_s": stop_time / n_stable,
         "smallest_unstable_step_s": stop_time / n_unstable,
@@ -170,7 +217,6 @@ def run_paper(
     CosimError
         If a co-simulation stops early.
     """
-    say = (lambda line: None) if quiet else (lambda line: print(line, flush=True))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fmus = ensure_fmus(fmus_dir, quiet=quiet)
@@ -229,7 +275,7 @@ def run_paper(
 
     study = phi_study = None
     if studies:
-        say("communication-step study (TSMC-NDO and TSMC, through the FMUs) ...")
+        tick = StudyProgress(2 * len(STUDY_STEPS_MS) + 2 * 12 + 2 * len(STUDY_PHI), enabled=not quiet)
         study = {}
         for controller, reference in (("tsmc-ndo", ref), ("tsmc", ref_tsmc)):
             rows = []
@@ -237,11 +283,11 @@ def run_paper(
                 h = h_ms * 1e-3
                 r = results[controller] if abs(h - step) < 1e-15 else _run(fmus, controller, h, stop_time)
                 rows.append({"step_ms": h_ms, "late_max_abs_theta_b": late_max_abs(r["time"], r["plant.theta_b"])})
-                say(f"  {controller}, h = {h_ms:g} ms: late max|theta_b| = {rows[-1]['late_max_abs_theta_b']:.3e} rad")
+                tick(f"{controller}: h = {h_ms:g} ms, late max|theta_b| = {rows[-1]['late_max_abs_theta_b']:.2e} rad")
             study[controller] = {
                 "steps": rows,
                 "continuous_time_late_max_abs_theta_b": late_max_abs(t, reference["theta_b"]),
-                **largest_stable_step(fmus, controller, stop_time, say),
+                **largest_stable_step(fmus, controller, stop_time, tick),
             }
         plot_study(
             {
@@ -257,7 +303,6 @@ def run_paper(
             },
         )
         atomic_write(out / "step_study.json", lambda f: json.dump(study, f, indent=2))
-        say("boundary-layer study (phi) ...")
         phi_study = {}
         for controller in ("tsmc-ndo", "tsmc"):
             rows = []
@@ -282,6 +327,7 @@ def run_paper(
             out / "phi_study.png",
         )
         atomic_write(out / "phi_study.json", lambda f: json.dump(phi_study, f, indent=2))
+        tick.close()
 
     m = metrics["tsmc-ndo"]
     late, late_ref = m["late_max_abs_theta_b"], metrics["tsmc-ndo reference"]["late_max_abs_theta_b"]
@@ -434,4 +480,12 @@ def _u0(summary: dict, controller: str) -> str:
     return f"{summary['controllers'][controller].get('u0', float('nan')):.1f}"
 
 
-__all__ = ["CONTROLLERS", "DEFAULT_FMUS", "DEFAULT_OUT", "ensure_fmus", "largest_stable_step", "run_paper"]
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_FMUS",
+    "DEFAULT_OUT",
+    "StudyProgress",
+    "ensure_fmus",
+    "largest_stable_step",
+    "run_paper",
+]
