@@ -127,3 +127,22 @@ def test_baseline_parameters(fmus):
     lqr = read_model_description(str(fmus / "LqrController.fmu"))
     start = {v.name: float(v.start) for v in lqr.modelVariables if v.causality == "parameter"}
     assert (start["K1"], start["K2"], start["K3"]) == (-43.141, -962.2, -255.2)
+
+
+@pytest.mark.parametrize("model", FMUS)
+def test_fmutool_check_finds_nothing(fmus, model):
+    """A second validator: fmu-manipulation-toolbox's conformity and semantic checks."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = shutil.which("fmutool") or str(Path(sys.executable).parent / "fmutool")
+    p = subprocess.run(
+        [exe, "-input", str(fmus / f"{model}.fmu"), "-check"], capture_output=True, text=True, timeout=120
+    )
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, out
+    assert "seems to be compliant with FMI-2.0" in out, out
+    assert "No semantic error" in out, out
+    assert "ERROR" not in out and "WARNING" not in out, out
