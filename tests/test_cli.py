@@ -127,3 +127,15 @@ def test_lqr_command_prints_gains_that_the_fmu_accepts(fmus, tmp_path):
     )
     assert q.returncode == 0, q.stderr
     assert "did not fall" in q.stdout
+
+
+def test_build_without_pythonfmu_says_so_in_one_line(tmp_path):
+    code = (
+        "import sys; sys.modules['pythonfmu'] = None; from mwip_cosim.build import main; "
+        f"sys.exit(main(['--out', {str(tmp_path)!r}]))"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 1
+    assert p.stderr.strip().splitlines() == [
+        f"error: pythonfmu is not installed in {sys.executable}; install the project first: pip install -e ."
+    ]

@@ -252,6 +252,12 @@ def main(argv: list[str] | None = None) -> int:
     except BuildError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except ModuleNotFoundError as exc:
+        print(
+            f"error: {exc.name} is not installed in {sys.executable}; install the project first: pip install -e .",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
