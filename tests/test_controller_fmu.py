@@ -66,11 +66,34 @@ def test_feedthrough_and_single_correction(fmus, open_fmu):
         prev = x
 
 
-def test_cubic_is_latched_at_the_first_step(fmus, open_fmu):
-    """Inputs changed after the first step do not move v(t): its coefficients come from the start time."""
+def test_initial_values_are_latched_at_exit_initialization(fmus, open_fmu):
+    """Inputs set after exitInitializationMode move neither v(t) nor z(0): FMI fixes initial values there.
+
+    This is what makes a master that feeds 0.0 before the first step (fmpy's
+    ``simulate_ssp``) start the paper's loop from the right cubic.
+    """
+    g = TSMC_NDO_GAINS
     ctrl = open_fmu(fmus / "TsmcNdoController.fmu")
-    ctrl.start(theta_b=-0.2)
+    x0 = (0.0, 0.1, -0.2, 0.05)
+    ctrl.start(**dict(zip(INPUTS, x0)))
+    x_late = (0.0, 0.0, 0.3, 0.0)
+    ctrl.set(**dict(zip(INPUTS, x_late)))  # before the first step, after initialization
+    a = cubic_coefficients(x0[2], x0[3], g.Tf)
+    z0 = initial_observer_state(g.X, x0[1], x0[3])
+    assert ctrl.get(*OUTPUTS) == expected_outputs(x_late, 0.0, a, z0)
     ctrl.step(0.0, 1e-3)
-    ctrl.set(theta_b=0.3)
-    a = cubic_coefficients(-0.2, 0.0, TSMC_NDO_GAINS.Tf)
-    assert ctrl.get("v")[0] == reference_trajectory(1e-3, a, TSMC_NDO_GAINS.Tf)[0]
+    ctrl.set(theta_b=0.25)
+    assert ctrl.get("v")[0] == reference_trajectory(1e-3, a, g.Tf)[0]
+
+
+def test_initial_values_follow_the_inputs_in_initialization_mode(fmus, open_fmu):
+    """In Initialization Mode the outputs follow the inputs: a master can solve the initial exchange."""
+    g = TSMC_NDO_GAINS
+    ctrl = open_fmu(fmus / "TsmcNdoController.fmu")
+    ctrl.fmu.setupExperiment(startTime=0.0)
+    ctrl.fmu.enterInitializationMode()
+    for x in [(0.0, 0.0, -0.1, 0.0), (0.0, 0.2, 0.15, -0.3)]:
+        ctrl.set(**dict(zip(INPUTS, x)))
+        a = cubic_coefficients(x[2], x[3], g.Tf)
+        assert ctrl.get(*OUTPUTS) == expected_outputs(x, 0.0, a, initial_observer_state(g.X, x[1], x[3]))
+    ctrl.fmu.exitInitializationMode()

@@ -97,13 +97,17 @@ def test_rebuild_gives_the_same_model_structure(fmus, tmp_path):
 
 
 def test_fmu_bundles_the_core_under_a_hashed_name(fmus):
-    """The bundled package is mwip_<hash>, never plain mwip, so it cannot collide in sys.modules."""
+    """The bundled package is mwip_<model>_<hash>, never plain mwip nor shared, so it cannot collide in sys.modules."""
     from mwip_cosim.build import source_tag
 
-    with zipfile.ZipFile(fmus / "MwipPlant.fmu") as zf:
-        names = zf.namelist()
-    assert f"resources/mwip_{source_tag()}/core/model.py" in names
-    assert not any(n.startswith("resources/mwip/") for n in names)
+    packages = set()
+    for model in FMUS:
+        with zipfile.ZipFile(fmus / f"{model}.fmu") as zf:
+            names = zf.namelist()
+        assert f"resources/mwip_{model.lower()}_{source_tag()}/core/model.py" in names
+        assert not any(n.startswith("resources/mwip/") for n in names)
+        packages |= {n.split("/")[1] for n in names if n.startswith("resources/mwip_")}
+    assert len(packages) == len(FMUS)
 
 
 @pytest.mark.parametrize("model", CONTROLLERS)

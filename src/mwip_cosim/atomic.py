@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import IO
 
 
-def atomic_write(path: str | Path, write: Callable[[IO[str]], object]) -> Path:
+def atomic_write(path: str | Path, write: Callable[[IO], object], binary: bool = False) -> Path:
     """Write through ``write(file)`` into a temp file beside ``path``, then rename it onto ``path``.
 
     An interrupted write leaves the previous file in place; the result gets
@@ -20,7 +20,9 @@ def atomic_write(path: str | Path, write: Callable[[IO[str]], object]) -> Path:
     path : str or pathlib.Path
         Destination; its directory is created if needed.
     write : callable
-        Receives the open text file.
+        Receives the open file.
+    binary : bool, optional
+        Open the file in binary mode (for a zip archive, say).
 
     Returns
     -------
@@ -31,7 +33,7 @@ def atomic_write(path: str | Path, write: Callable[[IO[str]], object]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", newline="") as f:
+        with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="") as f:
             write(f)
         umask = os.umask(0)
         os.umask(umask)

@@ -1,11 +1,12 @@
 """Build and validate the MWIP FMUs with pythonfmu.
 
 Each FMU bundles the whole :mod:`mwip` package (the one source of the math
-and the adapters) under the content-hashed name ``mwip_<hash>``, and a
-one-line entry script ``<Model>_<hash>.py``. Python FMUs in one process share
-``sys.modules``; with the hash in both names, two FMUs built from different
-code never pick up each other's modules, and neither picks up the host's
-installed :mod:`mwip`.
+and the adapters) under its own content-hashed name ``mwip_<model>_<hash>``,
+and a one-line entry script ``<Model>_<hash>.py``. Python FMUs in one process
+share ``sys.modules``; with the model and the hash in the names, no FMU ever
+imports from another FMU's directory (which its importer may have deleted),
+FMUs built from different code never pick up each other's modules, and none
+picks up the host's installed :mod:`mwip`.
 """
 
 from __future__ import annotations
@@ -105,6 +106,28 @@ def source_tag() -> str:
     return digest.hexdigest()[:12]
 
 
+def bundled_package(model: str, tag: str) -> str:
+    """Name of the :mod:`mwip` copy inside one FMU: ``mwip_<model>_<tag>``.
+
+    One name per FMU and per source version. A shared name would let one FMU
+    import modules from another FMU's unpacked directory, which the importer
+    may already have deleted (fmpy's ``simulate_fmu`` does, after each run).
+
+    Parameters
+    ----------
+    model : str
+        Model identifier.
+    tag : str
+        :func:`source_tag`.
+
+    Returns
+    -------
+    str
+        The package name.
+    """
+    return f"mwip_{model.lower()}_{tag}"
+
+
 def fmu_tag(path: str | Path) -> str | None:
     """The source tag an FMU was built from, or None if it is not one of ours.
 
@@ -194,13 +217,13 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
     if unknown:
         raise BuildError(f"unknown FMU(s): {', '.join(sorted(unknown))}; known: {', '.join(s.model for s in FMUS)}")
     tag = source_tag()
-    package = f"mwip_{tag}"
     built = []
     loaded = set(sys.modules)
     with tempfile.TemporaryDirectory(prefix="mwip_build_") as staging:
         staging = Path(staging)
-        shutil.copytree(source_dir(), staging / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
         for spec in specs:
+            package = bundled_package(spec.model, tag)
+            shutil.copytree(source_dir(), staging / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
             script = staging / f"{spec.model}_{tag}.py"
             script.write_text(ENTRY_SCRIPT.format(model=spec.model, package=package, module=spec.module))
             try:
@@ -210,6 +233,8 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
                     project_files=[staging / package],
                     needsExecutionTool=False,
                     canHandleVariableCommunicationStepSize=True,
+                    canGetAndSetFMUstate=True,
+                    canSerializeFMUstate=True,
                 )
             except Exception as exc:  # pythonfmu raises bare Exceptions and AssertionErrors
                 raise BuildError(f"{spec.model}: pythonfmu failed: {exc}") from exc
@@ -225,7 +250,7 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
                     f"{spec.model}: fmpy validate found {len(problems)} problem(s): " + "; ".join(problems)
                 )
             if not quiet:
-                print(f"built {path} (sources mwip_{tag}), fmpy validate: no problems")
+                print(f"built {path} (sources {package}), fmpy validate: no problems")
             built.append(Path(path))
     return built
 

@@ -294,6 +294,84 @@ def cmd_lqr(Q: str, R: float, model: str) -> int:
     return 0
 
 
+def cmd_export_ssp(fmus: str, out: str, controller: str, set: list[str], stop_time: float, step: float) -> int:  # noqa: A002
+    """``mwip-cosim export-ssp``: the closed loop as an SSP 1.0 package (see :func:`mwip_cosim.ssp.export_ssp`).
+
+    Parameters
+    ----------
+    fmus : str
+        FMU directory.
+    out : str
+        The ``.ssp`` file.
+    controller : str
+        Controller name.
+    set : list of str
+        ``component.variable=value`` bindings.
+    stop_time : float
+        Default experiment end time [s].
+    step : float
+        Communication step [s].
+
+    Returns
+    -------
+    int
+        Exit code.
+    """
+    from .ssp import export_ssp
+
+    path = export_ssp(fmus, out, controller, _parse_set(set), stop_time=stop_time, step=step)
+    print(f"wrote {path}: plant + {controller}, 0-{stop_time:g} s, h = {step:g} s")
+    return 0
+
+
+def cmd_crosscheck(
+    fmus: str, controller: str, stop_time: float, step: float, out: str, masters: list[str] | None, quiet: bool
+) -> int:
+    """``mwip-cosim crosscheck``: the closed loop in our master, fmpy's SSP master and libcosim, side by side.
+
+    See :func:`mwip_cosim.crosscheck.crosscheck`.
+
+    Parameters
+    ----------
+    fmus : str
+        FMU directory.
+    controller : str
+        Controller name.
+    stop_time : float
+        End time [s].
+    step : float
+        Communication step [s].
+    out : str
+        Output directory.
+    masters : list of str or None
+        Masters to run (default all).
+    quiet : bool
+        No progress output.
+
+    Returns
+    -------
+    int
+        0 if every master agrees with ours within the stated tolerances, else 1.
+    """
+    from .crosscheck import MASTERS, crosscheck
+
+    report = crosscheck(
+        fmus,
+        controller,
+        stop_time=stop_time,
+        step=step,
+        out=out,
+        masters=masters or list(MASTERS),
+        progress=None if quiet else (lambda line: print(line, file=sys.stderr, flush=True)),
+    )
+    print(report.table())
+    print(f"wrote {Path(out) / 'crosscheck.md'}")
+    if not report.agrees:
+        print(f"mwip-cosim: error: {report.disagreement()}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``mwip-cosim``.
 
@@ -336,6 +414,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algorithm", default="gauss-seidel", choices=["gauss-seidel", "jacobi"], help="exchange scheme")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(execute=cmd_simulate)
+
+    p = sub.add_parser("export-ssp", help="write the closed loop as an SSP 1.0 package (FMUs, SSD, bindings)")
+    p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
+    p.add_argument("--out", required=True, metavar="FILE.ssp", help="the package to write")
+    p.add_argument("--controller", default="tsmc-ndo", choices=sorted(CONTROLLERS), help="controller FMU")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="COMPONENT.VAR=VALUE",
+        help="parameter binding, e.g. plant.mb=300; the controller's input start values follow plant.*0",
+    )
+    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="default experiment end time [s]")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
+    p.set_defaults(execute=cmd_export_ssp)
+
+    p = sub.add_parser("crosscheck", help="run the closed loop in our master, fmpy's SSP master and libcosim")
+    p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
+    p.add_argument("--controller", default="tsmc-ndo", choices=sorted(CONTROLLERS), help="controller FMU")
+    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default 30)")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
+    p.add_argument("--out", default="reports/crosscheck", help="output directory (default reports/crosscheck)")
+    p.add_argument(
+        "--master",
+        dest="masters",
+        action="append",
+        choices=["mwip-cosim", "fmpy-ssp", "libcosim"],
+        help="run only this master (repeatable; default all three)",
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(execute=cmd_crosscheck)
 
     p = sub.add_parser("paper", help="the paper's study: 3 controllers, Figs. 2-6, metrics, studies into reports/paper")
     p.add_argument("--out", default="reports/paper", help="output directory (default reports/paper)")

@@ -201,3 +201,36 @@ def plot_study(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_crosscheck(runs: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str | Path) -> Path:
+    """theta_b in every master, and each master's distance from the first (our Gauss-Seidel run).
+
+    Parameters
+    ----------
+    runs : mapping of str to (t, theta_b)
+        Master name to its trajectory, on the same time points; the first is the reference.
+    path : str or pathlib.Path
+        PNG file.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
+    plt = _pyplot()
+    fig, (ax, ax_d) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, constrained_layout=True)
+    (t_ref, ref), *_ = runs.values()
+    for (name, (t, theta_b)), style in zip(runs.items(), ["-", "--", "-.", ":"]):
+        ax.plot(t, theta_b, style, lw=1.1, label=name)
+        if theta_b is not ref:
+            ax_d.semilogy(t, np.maximum(np.abs(theta_b - ref), 1e-16), style, lw=0.9, label=name)
+    ax.set(ylabel="theta_b [rad]", title="Closed loop in each master")
+    ax_d.set(xlabel="time [s]", ylabel="|theta_b - ours (Gauss-Seidel)| [rad]")
+    for a in (ax, ax_d):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -65,6 +65,27 @@ class PlantModel:
         """True once ``|theta_b|`` has reached ``pi/2``."""
         return self.t_fall is not None
 
+    def snapshot(self) -> dict:
+        """The evolving state, as JSON-serialisable data (FMU get/set state).
+
+        Returns
+        -------
+        dict
+            ``{"state": [...], "t_fall": float or None}``.
+        """
+        return {"state": list(self.state), "t_fall": self.t_fall}
+
+    def restore(self, snapshot: dict) -> None:
+        """Return to a :meth:`snapshot`.
+
+        Parameters
+        ----------
+        snapshot : dict
+            A value of :meth:`snapshot`, possibly through JSON.
+        """
+        self.state = tuple(float(x) for x in snapshot["state"])
+        self.t_fall = None if snapshot["t_fall"] is None else float(snapshot["t_fall"])
+
     def step(self, t: float, h: float, u: float, tau_ext: float = 0.0) -> bool:
         """Advance from ``t`` to ``t + h`` with ``u`` and ``tau_ext`` held.
 
@@ -99,9 +120,14 @@ class SampledController:
     At a communication point ``t_k`` the inputs ``(theta_w, omega_w, theta_b,
     omega_b)`` are the plant's samples; :meth:`outputs` returns
     ``(u, S, tau_d1_hat, tau_d2_hat, v)`` computed from them (direct
-    feedthrough), and :meth:`step` moves to ``t_k + h``. Until the first step,
-    the cubic of eq. (33) follows the current inputs: they are the inputs at
-    the start time, and the first step freezes it.
+    feedthrough), and :meth:`step` moves to ``t_k + h``.
+
+    The initial values (the cubic of eq. (33), the observer's ``z(0)``) follow
+    the current inputs until :meth:`start` freezes them. The FMUs call it at
+    ``fmi2ExitInitializationMode``, as FMI fixes initial values there: a
+    master that passes the plant's initial outputs in Initialization Mode
+    gets the paper's start, and one that does not gets the inputs' start
+    values. Without an explicit call, the first :meth:`step` starts.
 
     Parameters
     ----------
@@ -148,8 +174,17 @@ class SampledController:
 
     @property
     def started(self) -> bool:
-        """True once the first step has been taken."""
+        """True once the initial values are frozen, by :meth:`start` or the first :meth:`step`."""
         return self.coefficients is not None
+
+    def start(self) -> None:
+        """Freeze the initial values from the current inputs; later calls do nothing."""
+        if self.coefficients is not None:
+            return
+        no_cubic = self.Tf is None
+        self.coefficients = (0.0,) * 4 if no_cubic else cubic_coefficients(self.inputs[2], self.inputs[3], self.Tf)
+        self._on_start()
+        self._outputs = None
 
     def reference(self) -> tuple[float, float, float]:
         """``(v, v', v'')`` of eq. (32) now: the latched cubic, or before the first step the inputs' one.
@@ -172,19 +207,56 @@ class SampledController:
         h : float
             Communication step [s], > 0.
         """
+        self.start()
         u = self.outputs()[0]
-        if self.coefficients is None:
-            no_cubic = self.Tf is None
-            self.coefficients = (0.0,) * 4 if no_cubic else cubic_coefficients(self.inputs[2], self.inputs[3], self.Tf)
         self._advance(u, h)
         self.t = t + h
         self._outputs = None
+
+    def snapshot(self) -> dict:
+        """The evolving state, as JSON-serialisable data (FMU get/set state).
+
+        Returns
+        -------
+        dict
+            Time, inputs, the latched cubic and a subclass's own state.
+        """
+        return {
+            "t": self.t,
+            "inputs": list(self.inputs),
+            "coefficients": None if self.coefficients is None else list(self.coefficients),
+            **self._own_snapshot(),
+        }
+
+    def restore(self, snapshot: dict) -> None:
+        """Return to a :meth:`snapshot`.
+
+        Parameters
+        ----------
+        snapshot : dict
+            A value of :meth:`snapshot`, possibly through JSON.
+        """
+        self.t = float(snapshot["t"])
+        self.inputs = [float(x) for x in snapshot["inputs"]]
+        c = snapshot["coefficients"]
+        self.coefficients = None if c is None else tuple(float(x) for x in c)
+        self._restore_own(snapshot)
+        self._outputs = None
+
+    def _own_snapshot(self) -> dict:
+        return {}
+
+    def _restore_own(self, snapshot: dict) -> None:
+        pass
 
     def _evaluate(self) -> tuple[float, float, float, float, float]:
         raise NotImplementedError
 
     def _advance(self, u: float, h: float) -> None:
         """Update the internal state over the step; ``u`` is the torque held over it."""
+
+    def _on_start(self) -> None:
+        """Freeze a subclass's own initial values (called once by :meth:`start`)."""
 
 
 class TsmcNdoController(SampledController):
@@ -205,9 +277,9 @@ class TsmcNdoController(SampledController):
     made exactly once per step, however often the outputs are read and
     however often the inputs are set again.
 
-    Until the first :meth:`step`, the cubic of eq. (33) and the initial
-    observer state (``tau_d_hat(0) = 0``) follow the current inputs: they are
-    the inputs at the start time, and are frozen by the first step.
+    Until :meth:`start` (or the first :meth:`step`), the cubic of eq. (33)
+    and the initial observer state (``tau_d_hat(0) = 0``) follow the current
+    inputs; :meth:`start` freezes both.
 
     Parameters
     ----------
@@ -242,7 +314,7 @@ class TsmcNdoController(SampledController):
         if not self.started:
             z = initial_observer_state(self.X, omega_w, omega_b)
         elif self.last_step is None:
-            z = self.z
+            z = self.z  # frozen by start()
         else:
             sample0, u0, z0, h = self.last_step
             z = observer_trapezoid_step(self.k_hat, self.X, sample0, (theta_b, omega_w, omega_b), u0, z0, h)
@@ -251,6 +323,25 @@ class TsmcNdoController(SampledController):
         tau_hat = disturbance_estimate(self.X, z, omega_w, omega_b)
         u, S = tsmc_ndo_torque(self.k_hat, theta_b, omega_b, reference, tau_hat, g.c, g.gamma, g.d1, g.d2, g.phi)
         return (u, S, tau_hat[0], tau_hat[1], reference[0])
+
+    def _own_snapshot(self) -> dict:
+        last = None
+        if self.last_step is not None:
+            sample0, u0, z0, h = self.last_step
+            last = [list(sample0), u0, list(z0), h]
+        return {"z": list(self.z), "last_step": last}
+
+    def _restore_own(self, snapshot: dict) -> None:
+        self.z = tuple(float(x) for x in snapshot["z"])
+        last = snapshot["last_step"]
+        if last is None:
+            self.last_step = None
+        else:
+            sample0, u0, z0, h = last
+            self.last_step = (tuple(float(x) for x in sample0), float(u0), tuple(float(x) for x in z0), float(h))
+
+    def _on_start(self) -> None:
+        self.z = initial_observer_state(self.X, self.inputs[1], self.inputs[3])
 
     def _advance(self, u: float, h: float) -> None:
         self.z = self._z_now

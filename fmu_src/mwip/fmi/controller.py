@@ -8,7 +8,10 @@ state), outputs ``u, S, tau_d1_hat, tau_d2_hat, v``.
 
 from __future__ import annotations
 
+import traceback
 from collections.abc import Sequence
+
+from pythonfmu.enums import Fmi2Status
 
 from ..core.params import NOMINAL, PAPER_INITIAL_STATE, MwipParams
 from .slave import MwipSlave
@@ -74,7 +77,7 @@ class ControllerSlave(MwipSlave):
             self.input(
                 name,
                 unit,
-                f"{text}; start value: the paper's initial state",
+                f"{text}; start: the paper's initial state; its value at exitInitializationMode is x(0)",
                 (lambda i=i: self._inputs[i]),
                 (lambda v, i=i: self._set_input(i, v)),
             )
@@ -101,6 +104,42 @@ class ControllerSlave(MwipSlave):
         if "g" in self.params and not self.params["g"] >= 0.0:
             problems.append(f"parameter g = {self.params['g']!r} must be >= 0")
         return problems
+
+    def adapter_state(self) -> dict:
+        """The held inputs.
+
+        Returns
+        -------
+        dict
+            ``{"inputs": [...]}``.
+        """
+        return {"inputs": list(self._inputs)}
+
+    def restore_adapter_state(self, state: dict) -> None:
+        """Restore the held inputs.
+
+        Parameters
+        ----------
+        state : dict
+            A value of :meth:`adapter_state`.
+        """
+        self._inputs = [float(x) for x in state["inputs"]]
+
+    def exit_initialization_mode(self) -> None:
+        """Check the parameters, then freeze the initial values from the inputs held now.
+
+        FMI fixes initial values in Initialization Mode: the cubic of eq. (33)
+        and the observer's ``z(0)`` come from the inputs as they are at
+        ``fmi2ExitInitializationMode`` (their start values unless the master
+        has set them).
+        """
+        super().exit_initialization_mode()
+        if self._core is not None:
+            try:
+                self._core.start()
+            except Exception as exc:
+                self._problems = [f"starting the controller failed: {exc!r}"]
+                self.log(f"{self._problems[0]}\n{traceback.format_exc()}", Fmi2Status.error)
 
     def step(self, current_time: float, step_size: float) -> bool:
         """Move the controller to ``current_time + step_size``."""

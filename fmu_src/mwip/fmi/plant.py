@@ -93,6 +93,28 @@ class MwipPlant(MwipSlave):
     def _set_tau_ext(self, value: float) -> None:
         self.tau_ext = value
 
+    def adapter_state(self) -> dict:
+        """The held torques and whether the fall has been logged.
+
+        Returns
+        -------
+        dict
+            JSON-serialisable values.
+        """
+        return {"u": self.u, "tau_ext": self.tau_ext, "fall_logged": self._fall_logged}
+
+    def restore_adapter_state(self, state: dict) -> None:
+        """Restore what :meth:`adapter_state` returned.
+
+        Parameters
+        ----------
+        state : dict
+            A value of :meth:`adapter_state`.
+        """
+        self.u = float(state["u"])
+        self.tau_ext = float(state["tau_ext"])
+        self._fall_logged = bool(state["fall_logged"])
+
     def build_core(self) -> PlantModel:
         """Build the plant from the current parameters."""
         p = self.params

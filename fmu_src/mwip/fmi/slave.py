@@ -295,6 +295,67 @@ class MwipSlave(Fmi2Slave):
             )
             return False
 
+    # -- FMU state (fmi2GetFMUstate, fmi2SetFMUstate, serialisation) -------------
+
+    def adapter_state(self) -> dict[str, Any]:
+        """The adapter's own hidden values (held inputs, flags); subclasses extend it.
+
+        Returns
+        -------
+        dict
+            JSON-serialisable values.
+        """
+        return {}
+
+    def restore_adapter_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`adapter_state` returned.
+
+        Parameters
+        ----------
+        state : dict
+            A value of :meth:`adapter_state`, possibly through JSON.
+        """
+
+    def _get_fmu_state(self) -> dict[str, Any]:
+        """Everything the trajectory depends on, as plain JSON-serialisable data.
+
+        pythonfmu's default covers the registered variables only; the core
+        object's hidden state (the plant's state and fall time, the observer
+        state ``z``, the latched cubic, the last sample) is here too, so a
+        restore reproduces the trajectory bit for bit. Floats survive JSON
+        exactly (``repr`` round-trips).
+        """
+        try:
+            return {
+                "params": dict(self.params),
+                "initialized": self._initialized,
+                "problems": list(self._problems),
+                "start_time": self.start_time,
+                "adapter": self.adapter_state(),
+                "core": None if self._core is None else self._core.snapshot(),
+            }
+        except Exception as exc:
+            self.log(f"fmi2GetFMUstate failed: {exc!r}\n{traceback.format_exc()}", Fmi2Status.error)
+            return {"invalid": repr(exc)}
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        """Restore a state of :meth:`_get_fmu_state` (possibly deserialised)."""
+        try:
+            if "invalid" in state:
+                raise ValueError(f"the state was not captured: {state['invalid']}")
+            self.params = {name: float(value) for name, value in state["params"].items()}
+            self._initialized = bool(state["initialized"])
+            self._problems = list(state["problems"])
+            self.start_time = float(state["start_time"])
+            self.restore_adapter_state(state["adapter"])
+            self._core = None
+            if state["core"] is not None:
+                core = self.build_core()
+                core.restore(state["core"])
+                self._core = core
+        except Exception as exc:
+            self.log(f"fmi2SetFMUstate failed: {exc!r}\n{traceback.format_exc()}", Fmi2Status.error)
+
     # -- model description -----------------------------------------------------
 
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:

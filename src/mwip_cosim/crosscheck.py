@@ -1,0 +1,360 @@
+"""The closed loop in three masters, side by side: ours, fmpy's SSP master and libcosim.
+
+Every master runs the same FMU files with the same connections; fmpy's runs
+them from the package of :func:`~.ssp.export_ssp`. They differ in the
+exchange at a communication point:
+
+============  ============  =====================================================
+master        exchange      what it means for the loop
+============  ============  =====================================================
+mwip-cosim    Gauss-Seidel  the plant's outputs at ``t_k`` reach the controller,
+                            its ``u`` reaches the plant before the plant steps
+libcosim      Jacobi        ``u`` reaches the plant one step later (a delay of
+                            ``h``); initial values are exchanged in
+                            Initialization Mode
+fmpy SSP      Jacobi        the same, and every input is 0.0 at the first step
+============  ============  =====================================================
+
+A Jacobi step delays ``u`` by one communication step. That is a first-order
+effect in ``h``: it moves the transient by up to about 2e-4 rad and the late
+precision (``max |theta_b|`` over ``5 s <= t``) by well under 1 %. Our
+master also runs Jacobi; libcosim must reproduce that run to rounding.
+
+Tolerances, against our Gauss-Seidel run (see :data:`TOLERANCES`):
+
+- late precision within 5 %. The step study shows what 5 % separates: going
+  from 1 ms to 2 ms raises it by 57 %; an exchange defect (the controller
+  starting from a zero state, an input wired twice) moves it by 50 % or more;
+- ``max |delta theta_b|`` below 1e-3 rad over the run, 5e-5 rad after 5 s;
+- libcosim against our Jacobi run: ``max |delta|`` below 1e-9 in every
+  Real output (the same algorithm in two implementations).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .master import CosimError
+from .metrics import late_max_abs
+from .scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, closed_loop_fmus, simulate_closed_loop
+
+#: The masters ``mwip-cosim crosscheck`` runs, in table order.
+MASTERS = ("mwip-cosim", "fmpy-ssp", "libcosim")
+
+#: Agreement with our Gauss-Seidel run; see the module notes for why these values.
+TOLERANCES = {
+    "late_rel": 0.05,
+    "theta_b_all": 1e-3,  # rad
+    "theta_b_late": 5e-5,  # rad, t >= 5 s
+    "same_algorithm": 1e-9,  # libcosim vs our Jacobi run, every Real output
+}
+
+#: The compared signals.
+SIGNALS = ("plant.theta_w", "plant.omega_w", "plant.theta_b", "plant.omega_b", "controller.u")
+
+
+@dataclass
+class MasterRun:
+    """One master's run, on the communication points ``t_1 ... t_N`` (fmpy records no ``t_0``).
+
+    Attributes
+    ----------
+    master : str
+        Its name in the table.
+    exchange : str
+        ``Gauss-Seidel`` or ``Jacobi``.
+    time : numpy.ndarray
+        The communication points [s].
+    signals : dict of str to numpy.ndarray
+        :data:`SIGNALS` at those points.
+    wall_time : float
+        Wall time of the run [s].
+    late : float
+        ``max |theta_b|`` over ``t >= 5 s`` [rad].
+    checks : dict of str to float
+        The measured differences from our Gauss-Seidel run.
+    failures : list of str
+        The checks outside :data:`TOLERANCES`.
+    """
+
+    master: str
+    exchange: str
+    time: np.ndarray
+    signals: dict[str, np.ndarray]
+    wall_time: float
+    late: float = math.nan
+    checks: dict[str, float] = field(default_factory=dict)
+    failures: list[str] = field(default_factory=list)
+
+
+@dataclass
+class CrosscheckReport:
+    """The runs and their agreement with our Gauss-Seidel master.
+
+    Attributes
+    ----------
+    controller : str
+        The controller.
+    step : float
+        Communication step [s].
+    stop_time : float
+        End time [s].
+    runs : list of MasterRun
+        Ours (Gauss-Seidel) first.
+    """
+
+    controller: str
+    step: float
+    stop_time: float
+    runs: list[MasterRun]
+
+    @property
+    def agrees(self) -> bool:
+        """True if every master is within :data:`TOLERANCES`."""
+        return not any(run.failures for run in self.runs)
+
+    def disagreement(self) -> str:
+        """One line naming every check outside its tolerance.
+
+        Returns
+        -------
+        str
+            Empty if all agree.
+        """
+        return "; ".join(f"{run.master}: {f}" for run in self.runs for f in run.failures)
+
+    def table(self) -> str:
+        """The side-by-side table, Markdown.
+
+        Returns
+        -------
+        str
+            The table.
+        """
+        head = (
+            "| master | exchange | late max\\|θb\\| (t ≥ 5 s) [rad] | vs ours | max\\|Δθb\\| [rad] "
+            "| max\\|Δθb\\|, t ≥ 5 s [rad] | max\\|Δu\\|, t ≥ 5 s [N·m] | wall [s] | agrees |\n"
+            "|---|---|---|---|---|---|---|---|---|"
+        )
+        rows = [head]
+        for run in self.runs:
+            c = run.checks
+            rel = c.get("late_rel")
+            rows.append(
+                f"| {run.master} | {run.exchange} | {run.late:.4e} | "
+                f"{'reference' if rel is None else f'{rel:+.2%}'} | {_fmt(c.get('theta_b_all'))} | "
+                f"{_fmt(c.get('theta_b_late'))} | {_fmt(c.get('u_late'))} | {run.wall_time:.2f} | "
+                f"{'no: ' + '; '.join(run.failures) if run.failures else 'yes'} |"
+            )
+        return "\n".join(rows)
+
+    def to_json(self) -> dict:
+        """The report as plain data.
+
+        Returns
+        -------
+        dict
+            Settings, tolerances and one entry per master.
+        """
+        return {
+            "controller": self.controller,
+            "step": self.step,
+            "stop_time": self.stop_time,
+            "tolerances": TOLERANCES,
+            "agrees": self.agrees,
+            "runs": [
+                {
+                    "master": r.master,
+                    "exchange": r.exchange,
+                    "late_max_abs_theta_b": r.late,
+                    "checks": r.checks,
+                    "wall_time": r.wall_time,
+                    "failures": r.failures,
+                }
+                for r in self.runs
+            ],
+        }
+
+
+def _fmt(value: float | None) -> str:
+    return "" if value is None else f"{value:.2e}"
+
+
+def _ours(fmus: str | Path, controller: str, stop_time: float, step: float, algorithm: str) -> MasterRun:
+    t0 = time.perf_counter()
+    result = simulate_closed_loop(fmus, controller, stop_time=stop_time, step=step, algorithm=algorithm)
+    wall = time.perf_counter() - t0
+    if not result.completed:
+        raise CosimError(f"mwip-cosim ({algorithm}): {result.message}")
+    signals = {name: result[name][1:] for name in SIGNALS}
+    return MasterRun(
+        "mwip-cosim" if algorithm == "gauss-seidel" else "mwip-cosim (Jacobi)",
+        algorithm.title(),
+        result["time"][1:],
+        signals,
+        wall,
+    )
+
+
+def _fmpy_ssp(fmus: str | Path, controller: str, stop_time: float, step: float, ssp: Path) -> MasterRun:
+    from .ssp import export_ssp, simulate_ssp_fmpy
+
+    export_ssp(fmus, ssp, controller, stop_time=stop_time, step=step)
+    t0 = time.perf_counter()
+    result = simulate_ssp_fmpy(ssp)
+    wall = time.perf_counter() - t0
+    return MasterRun("fmpy-ssp", "Jacobi", result["time"], {n: result[n] for n in SIGNALS}, wall)
+
+
+def _libcosim(fmus: str | Path, controller: str, stop_time: float, step: float) -> MasterRun:
+    from .libcosim import simulate_libcosim
+
+    t0 = time.perf_counter()
+    result = simulate_libcosim(closed_loop_fmus(fmus, controller), CLOSED_LOOP, stop_time, step)
+    wall = time.perf_counter() - t0
+    return MasterRun("libcosim", "Jacobi", result["time"][1:], {n: result[n][1:] for n in SIGNALS}, wall)
+
+
+def compare(reference: MasterRun, run: MasterRun, jacobi: MasterRun | None = None) -> None:
+    """Fill ``run.checks`` and ``run.failures`` against the reference (our Gauss-Seidel run).
+
+    Parameters
+    ----------
+    reference : MasterRun
+        Our Gauss-Seidel run.
+    run : MasterRun
+        Another master's run on the same communication points.
+    jacobi : MasterRun, optional
+        Our Jacobi run; libcosim must reproduce it to rounding.
+    """
+    if run.time.shape != reference.time.shape or not np.allclose(run.time, reference.time, rtol=0, atol=1e-9):
+        run.failures.append(f"different communication points ({len(run.time)} against {len(reference.time)})")
+        return
+    late = run.time >= 5.0 - 1e-9
+    d_theta = np.abs(run.signals["plant.theta_b"] - reference.signals["plant.theta_b"])
+    run.checks["late_rel"] = run.late / reference.late - 1.0
+    run.checks["theta_b_all"] = float(d_theta.max())
+    if late.any():
+        run.checks["theta_b_late"] = float(d_theta[late].max())
+        d_u = np.abs(run.signals["controller.u"] - reference.signals["controller.u"])
+        run.checks["u_late"] = float(d_u[late].max())
+    tol = TOLERANCES
+    if not abs(run.checks["late_rel"]) <= tol["late_rel"]:
+        run.failures.append(f"late precision {run.checks['late_rel']:+.1%} from ours (tolerance {tol['late_rel']:.0%})")
+    if not run.checks["theta_b_all"] <= tol["theta_b_all"]:
+        run.failures.append(f"max|dtheta_b| = {run.checks['theta_b_all']:.2e} rad > {tol['theta_b_all']:g}")
+    if late.any() and not run.checks["theta_b_late"] <= tol["theta_b_late"]:
+        run.failures.append(f"max|dtheta_b| after 5 s = {run.checks['theta_b_late']:.2e} rad > {tol['theta_b_late']:g}")
+    if jacobi is not None:
+        same = max(float(np.max(np.abs(run.signals[n] - jacobi.signals[n]))) for n in SIGNALS)
+        run.checks["vs_our_jacobi"] = same
+        if not same <= tol["same_algorithm"]:
+            run.failures.append(f"differs from our Jacobi run by {same:.2e} > {tol['same_algorithm']:g}")
+
+
+def crosscheck(
+    fmus: str | Path,
+    controller: str = "tsmc-ndo",
+    stop_time: float = PAPER_STOP_TIME,
+    step: float = PAPER_STEP,
+    out: str | Path | None = "reports/crosscheck",
+    masters: Sequence[str] = MASTERS,
+    progress: Callable[[str], None] | None = None,
+) -> CrosscheckReport:
+    """Run the closed loop in each master and compare it with ours.
+
+    Parameters
+    ----------
+    fmus : str or pathlib.Path
+        Directory of the built FMUs.
+    controller : str, optional
+        A key of :data:`~.scenario.CONTROLLERS`.
+    stop_time : float, optional
+        End time [s].
+    step : float, optional
+        Communication step [s].
+    out : str or pathlib.Path or None, optional
+        Directory for ``crosscheck.md``, ``crosscheck.json``, ``crosscheck.png``
+        and ``closed_loop.ssp``; None writes nothing.
+    masters : sequence of str, optional
+        Subset of :data:`MASTERS`; ours always runs, as the reference.
+    progress : callable, optional
+        Receives one line per master started.
+
+    Returns
+    -------
+    CrosscheckReport
+        The runs and their agreement.
+    """
+    unknown = set(masters) - set(MASTERS)
+    if unknown:
+        raise CosimError(f"unknown master(s) {', '.join(sorted(unknown))}; choose from {', '.join(MASTERS)}")
+    say = progress or (lambda line: None)
+    say(f"crosscheck: mwip-cosim (Gauss-Seidel), {controller}, {stop_time:g} s at h = {step:g} s")
+    ours = _ours(fmus, controller, stop_time, step, "gauss-seidel")
+    runs = [ours]
+    jacobi = None
+    if "libcosim" in masters or "fmpy-ssp" in masters:
+        say("crosscheck: mwip-cosim (Jacobi)")
+        jacobi = _ours(fmus, controller, stop_time, step, "jacobi")
+        runs.append(jacobi)
+    with tempfile.TemporaryDirectory() as tmp:
+        ssp = Path(out) / "closed_loop.ssp" if out is not None else Path(tmp) / "closed_loop.ssp"
+        if "fmpy-ssp" in masters:
+            say(f"crosscheck: fmpy.ssp.simulate_ssp on {ssp.name}")
+            runs.append(_fmpy_ssp(fmus, controller, stop_time, step, ssp))
+    if "libcosim" in masters:
+        say("crosscheck: libcosim (libcosimpy)")
+        runs.append(_libcosim(fmus, controller, stop_time, step))
+    for run in runs:
+        run.late = late_max_abs(run.time, run.signals["plant.theta_b"])
+    for run in runs[1:]:
+        compare(ours, run, jacobi if run.master == "libcosim" else None)
+    report = CrosscheckReport(controller, step, stop_time, runs)
+    if out is not None:
+        _write(report, Path(out))
+    return report
+
+
+def _write(report: CrosscheckReport, out: Path) -> None:
+    from .atomic import atomic_write
+    from .plots import plot_crosscheck
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "crosscheck.json", lambda f: json.dump(report.to_json(), f, indent=2))
+    plot_crosscheck({r.master: (r.time, r.signals["plant.theta_b"]) for r in report.runs}, out / "crosscheck.png")
+    text = [
+        f"# Cross-check of the closed loop: {report.controller}, 0–{report.stop_time:g} s, h = {report.step:g} s",
+        "",
+        "The same FMU files in three masters; fmpy's runs the SSP package `closed_loop.ssp` written beside this file.",
+        "Every difference is measured against our Gauss-Seidel run (`mwip-cosim`).",
+        "",
+        report.table(),
+        "",
+        "Jacobi masters (libcosim, fmpy's `simulate_ssp`) give the plant the torque computed one step earlier: "
+        "a delay of h, which moves the transient and hardly the late precision. fmpy's master also feeds 0.0 "
+        "to every input at the first step; the controller has fixed its initial values at "
+        "`fmi2ExitInitializationMode` by then, from its input start values (bound in the SSP to the plant's "
+        "initial state).",
+        "",
+        f"Tolerances: late precision within {TOLERANCES['late_rel']:.0%}; max|Δθb| ≤ {TOLERANCES['theta_b_all']:g} "
+        f"rad over the run and ≤ {TOLERANCES['theta_b_late']:g} rad after 5 s; libcosim against our Jacobi run "
+        f"≤ {TOLERANCES['same_algorithm']:g} in every signal"
+        + (
+            f" (measured {next(r.checks['vs_our_jacobi'] for r in report.runs if 'vs_our_jacobi' in r.checks):.1e})."
+            if any("vs_our_jacobi" in r.checks for r in report.runs)
+            else "."
+        ),
+        "",
+        "![θb in every master](crosscheck.png)",
+        "",
+    ]
+    atomic_write(out / "crosscheck.md", lambda f: f.write("\n".join(text)))

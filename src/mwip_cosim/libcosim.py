@@ -1,0 +1,179 @@
+"""The same FMUs and connections in libcosim, the OSP C++ co-simulation library (``libcosimpy``).
+
+libcosim is an independent master: its own FMI loader, its own fixed-step
+algorithm. What it does, measured on libcosimpy 0.0.6 (libcosim 0.11.2):
+
+- the fixed-step algorithm is Jacobi: every FMU steps on the inputs of the
+  previous communication point, then outputs are copied to inputs. ``u``
+  therefore reaches the plant one step later than in our Gauss-Seidel
+  master, and the run matches ours with ``algorithm="jacobi"``;
+- in Initialization Mode it repeats a set-inputs / read-outputs cycle, so
+  the controller starts from the plant's initial state;
+- the FMUs run in a libcosim worker thread (pythonfmu takes the GIL).
+
+libcosimpy pitfalls this module works around, each a crash or a silent loss:
+
+- ``from_step_size`` takes integer nanoseconds; a float such as ``1e-3``
+  gives a NULL execution and a segfault at the next call;
+- libcosimpy never checks handles, so missing FMU files are checked first;
+- ``create_time_series()`` keeps only the last 10000 samples unless given a
+  buffer size;
+- ``time_series_real_samples`` drops the last sample of any read that
+  includes step 0, so step 0 is read alone;
+- the time-series observer records no Booleans: Boolean outputs are read at
+  the end only, by a last-value observer added before the last step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from .master import Connection, CosimError
+
+#: libcosim's time unit.
+NANOSECONDS = 1_000_000_000
+
+
+def _libcosimpy():
+    try:
+        from libcosimpy.CosimEnums import CosimVariableType
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+        from libcosimpy.CosimObserver import CosimObserver
+        from libcosimpy.CosimSlave import CosimLocalSlave
+    except ImportError as exc:
+        raise CosimError(f"libcosimpy is not installed ({exc}); pip install 'mwip-cosim[crosscheck]'") from None
+    return CosimVariableType, CosimExecution, CosimLogLevel, log_output_level, CosimObserver, CosimLocalSlave
+
+
+def _error() -> str:
+    from libcosimpy._internal import get_last_error_message
+
+    message = get_last_error_message()
+    return message.decode(errors="replace") if isinstance(message, bytes) else str(message)
+
+
+def simulate_libcosim(
+    fmus: Mapping[str, str | Path],
+    connections: Iterable[Connection],
+    stop_time: float,
+    step_size: float,
+    parameters: Mapping[str, float] | None = None,
+) -> dict[str, object]:
+    """Co-simulate FMUs with libcosim's fixed-step (Jacobi) algorithm.
+
+    Parameters
+    ----------
+    fmus : mapping of str to path
+        Instance name to FMU file.
+    connections : iterable of Connection
+        Real output-to-input couplings.
+    stop_time : float
+        End time [s]; a whole number of steps from 0.
+    step_size : float
+        Communication step [s]; a whole number of nanoseconds.
+    parameters : mapping of str to float, optional
+        Real start values ``{"plant.theta_b0": -0.1}``.
+
+    Returns
+    -------
+    dict
+        ``"time"`` (``t_k = k h``, ``k = 0 .. N``), one array per Real output
+        (``"plant.theta_b"``), ``"final"`` (every Boolean output's value at
+        the end) and ``"wall_time"`` [s] of the stepping.
+
+    Raises
+    ------
+    CosimError
+        On a bad setup or a failed step (with libcosim's message).
+    """
+    VarType, Execution, LogLevel, log_output_level, Observer, LocalSlave = _libcosimpy()
+    log_output_level(LogLevel.WARNING)  # its default prints debug lines
+    step_ns = round(step_size * NANOSECONDS)
+    if not (math.isfinite(step_size) and step_ns > 0 and abs(step_ns - step_size * NANOSECONDS) < 1e-3):
+        raise CosimError(f"step {step_size!r} s is not a positive whole number of nanoseconds")
+    n_steps = round(stop_time * NANOSECONDS / step_ns)
+    if n_steps < 1 or abs(n_steps * step_ns - stop_time * NANOSECONDS) > 1e-3 * step_ns:
+        raise CosimError(f"stop time {stop_time!r} is not a whole number of steps of {step_size!r}")
+    for name, path in fmus.items():
+        if not Path(path).is_file():
+            raise CosimError(f"{name}: FMU {path} not found")
+
+    execution = Execution.from_step_size(step_size=step_ns)
+    slaves = {name: LocalSlave(fmu_path=str(path), instance_name=name) for name, path in fmus.items()}
+    series = last = None
+    try:
+        index = {name: execution.add_local_slave(slave) for name, slave in slaves.items()}
+        for name, i in index.items():
+            if i < 0:
+                raise CosimError(f"libcosim cannot load {name}: {_error()}")
+        variables = {name: {v.name.decode(): v for v in execution.slave_variables(i)} for name, i in index.items()}
+
+        def ref(qualified: str):
+            inst, var = Connection.split(qualified)
+            if inst not in variables or var not in variables[inst]:
+                raise CosimError(f"unknown variable {qualified!r}")
+            return index[inst], variables[inst][var].reference
+
+        for conn in connections:
+            if execution.connect_real_variables(*ref(conn.source), *ref(conn.target)) != 0:
+                raise CosimError(f"libcosim cannot connect {conn.source} -> {conn.target}: {_error()}")
+        for qualified, value in (parameters or {}).items():
+            if not execution.real_initial_value(*ref(qualified), float(value)):
+                raise CosimError(f"libcosim cannot set {qualified} = {value!r}: {_error()}")
+
+        def outputs(type_code: int) -> list[tuple[str, str]]:
+            return [
+                (inst, v.name.decode())
+                for inst, vs in variables.items()
+                for v in vs.values()
+                if v.causality == 2 and v.type == type_code  # CosimVariableCausality.OUTPUT
+            ]
+
+        reals, booleans = outputs(VarType.REAL.value), outputs(VarType.BOOLEAN.value)
+        series = Observer.create_time_series(buffer_size=n_steps + 1)
+        execution.add_observer(series)
+        for inst, var in reals:
+            if not series.start_time_series(*ref(f"{inst}.{var}"), VarType.REAL):
+                raise CosimError(f"libcosim cannot observe {inst}.{var}: {_error()}")
+        wall = time.perf_counter()
+        # A last-value observer reads everything after every step; it is needed for the final
+        # Booleans only, so it joins before the last step.
+        if n_steps > 1 and not execution.simulate_until(target_time=(n_steps - 1) * step_ns):
+            raise CosimError(f"libcosim: the run failed before t = {stop_time!r} s: {_error()}")
+        last = Observer.create_last_value()
+        execution.add_observer(last)
+        if not execution.step(1):
+            raise CosimError(f"libcosim: the last step failed: {_error()}")
+        wall = time.perf_counter() - wall
+        if execution.status().current_time != n_steps * step_ns:
+            raise CosimError(f"libcosim stopped at {execution.status().current_time} ns")
+
+        result: dict[str, object] = {"time": np.arange(n_steps + 1) * (step_ns / NANOSECONDS)}
+        expected = np.arange(n_steps + 1)
+        for inst, var in reals:
+            i, r = ref(f"{inst}.{var}")
+            # Step 0 alone: a read that includes it loses its last sample (libcosimpy 0.0.6).
+            t0, s0, v0 = series.time_series_real_samples(i, r, from_step=0, sample_count=2)
+            t1, s1, v1 = series.time_series_real_samples(i, r, from_step=1, sample_count=n_steps)
+            steps = np.asarray(list(s0) + list(s1))
+            times = np.asarray(list(t0) + list(t1))
+            if not (np.array_equal(steps, expected) and np.array_equal(times, expected * step_ns)):
+                raise CosimError(f"libcosim: incomplete samples of {inst}.{var} ({len(steps)} of {n_steps + 1})")
+            result[f"{inst}.{var}"] = np.asarray(list(v0) + list(v1), dtype=float)
+        result["final"] = {
+            f"{inst}.{var}": bool(last.last_boolean_values(index[inst], [variables[inst][var].reference])[0])
+            for inst, var in booleans
+        }
+        result["wall_time"] = wall
+        return result
+    finally:
+        # Release now, execution first: otherwise libcosim may leave its unpacked FMUs in /tmp.
+        del execution
+        del series, last
+        slaves.clear()
