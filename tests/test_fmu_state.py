@@ -9,6 +9,8 @@ also when the restore happens in a fresh instance.
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import pytest
 from fmpy import read_model_description
@@ -120,3 +122,33 @@ def test_reset_returns_to_the_start(fmus, open_fmu):
     assert ctrl.get(*STATE) == [0.0, 0.0, -10 * math.pi / 180, 0.0]
     ctrl.start(theta_b=0.05, omega_b=0.2)  # and it initialises again
     ctrl.step(0.0, H)
+
+
+REFUSE = """
+import sys
+from pathlib import Path
+from mwip_cosim.master import _Instance
+log = []
+fmus = Path(sys.argv[1])
+plant = _Instance("plant", fmus / "MwipPlant.fmu", log, True)
+ctrl = _Instance("controller", fmus / "TsmcNdoController.fmu", log, True)
+for inst in (plant, ctrl):
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    inst.fmu.exitInitializationMode()
+vr = [v.valueReference for v in plant.md.modelVariables if v.name == "theta_b"]
+before = plant.fmu.getReal(vr)
+blob = ctrl.fmu.serializeFMUstate(ctrl.fmu.getFMUState())
+plant.fmu.setFMUState(plant.fmu.deSerializeFMUstate(blob))
+assert plant.fmu.getReal(vr) == before
+print("\\n".join(f"{r.instance} {r.status} {r.message}" for r in log))
+plant.free()
+ctrl.free()
+"""
+
+
+def test_a_state_of_another_model_is_refused(fmus):
+    """Restoring the controller's state into the plant changes nothing and logs why (own process: one logger)."""
+    p = subprocess.run([sys.executable, "-c", REFUSE, str(fmus)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "plant 3 fmi2SetFMUstate failed" in p.stdout and "TsmcNdoController" in p.stdout

@@ -150,3 +150,12 @@ def test_fmutool_check_finds_nothing(fmus, model):
     assert "seems to be compliant with FMI-2.0" in out, out
     assert "No semantic error" in out, out
     assert "ERROR" not in out and "WARNING" not in out, out
+
+
+@pytest.mark.parametrize("model", FMUS)
+def test_start_values_are_exactly_what_the_fmu_holds(fmus, open_fmu, model):
+    """A master that applies the XML start values must not move the FMU by a rounding."""
+    md = read_model_description(str(fmus / f"{model}.fmu"))
+    reals = [v for v in md.modelVariables if v.type == "Real" and v.start is not None]
+    fmu = open_fmu(fmus / f"{model}.fmu")
+    assert fmu.get(*(v.name for v in reals)) == [float(v.start) for v in reals]

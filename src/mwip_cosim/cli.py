@@ -372,6 +372,28 @@ def cmd_crosscheck(
     return 0
 
 
+def cmd_fmi_cross_check(fmus: str, out: str) -> int:
+    """``mwip-cosim fmi-cross-check``: see :func:`mwip_cosim.fmi_cross_check.write_cross_check`.
+
+    Parameters
+    ----------
+    fmus : str
+        FMU directory.
+    out : str
+        Root of the cross-check tree.
+
+    Returns
+    -------
+    int
+        Exit code.
+    """
+    from .fmi_cross_check import write_cross_check
+
+    for d in write_cross_check(fmus, out):
+        print(f"wrote {d}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``mwip-cosim``.
 
@@ -445,6 +467,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(execute=cmd_crosscheck)
+
+    p = sub.add_parser(
+        "fmi-cross-check", help="FMI cross-check artefacts of every FMU (X.fmu, X_in/_ref.csv, X_ref.opt)"
+    )
+    p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
+    p.add_argument(
+        "--out", default="reports/fmi-cross-check", help="root of the tree (default reports/fmi-cross-check)"
+    )
+    p.set_defaults(execute=cmd_fmi_cross_check)
 
     p = sub.add_parser("paper", help="the paper's study: 3 controllers, Figs. 2-6, metrics, studies into reports/paper")
     p.add_argument("--out", default="reports/paper", help="output directory (default reports/paper)")

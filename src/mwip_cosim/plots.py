@@ -220,11 +220,11 @@ def plot_crosscheck(runs: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str
     """
     plt = _pyplot()
     fig, (ax, ax_d) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, constrained_layout=True)
-    (t_ref, ref), *_ = runs.values()
-    for (name, (t, theta_b)), style in zip(runs.items(), ["-", "--", "-.", ":"]):
-        ax.plot(t, theta_b, style, lw=1.1, label=name)
-        if theta_b is not ref:
-            ax_d.semilogy(t, np.maximum(np.abs(theta_b - ref), 1e-16), style, lw=0.9, label=name)
+    (_, ref), *_ = runs.values()
+    for i, ((name, (t, theta_b)), style) in enumerate(zip(runs.items(), ["-", "--", "-.", ":"])):
+        ax.plot(t, theta_b, style, color=f"C{i}", lw=1.1, label=name)
+        if i:
+            ax_d.semilogy(t, np.maximum(np.abs(theta_b - ref), 1e-16), style, color=f"C{i}", lw=0.9, label=name)
     ax.set(ylabel="theta_b [rad]", title="Closed loop in each master")
     ax_d.set(xlabel="time [s]", ylabel="|theta_b - ours (Gauss-Seidel)| [rad]")
     for a in (ax, ax_d):

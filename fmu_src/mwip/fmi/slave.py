@@ -327,6 +327,7 @@ class MwipSlave(Fmi2Slave):
         """
         try:
             return {
+                "source": self._source(),
                 "params": dict(self.params),
                 "initialized": self._initialized,
                 "problems": list(self._problems),
@@ -338,11 +339,17 @@ class MwipSlave(Fmi2Slave):
             self.log(f"fmi2GetFMUstate failed: {exc!r}\n{traceback.format_exc()}", Fmi2Status.error)
             return {"invalid": repr(exc)}
 
+    def _source(self) -> str:
+        # The bundled package's name carries the model and the hash of the sources.
+        return f"{type(self).__module__.split('.')[0]}.{type(self).__name__}"
+
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         """Restore a state of :meth:`_get_fmu_state` (possibly deserialised)."""
         try:
             if "invalid" in state:
                 raise ValueError(f"the state was not captured: {state['invalid']}")
+            if state.get("source") != self._source():
+                raise ValueError(f"the state comes from {state.get('source')!r}, not from this FMU ({self._source()})")
             self.params = {name: float(value) for name, value in state["params"].items()}
             self._initialized = bool(state["initialized"])
             self._problems = list(state["problems"])

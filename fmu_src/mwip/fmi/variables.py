@@ -59,7 +59,7 @@ class Real(_Real):
         self.depends_on = None if depends_on is None else tuple(depends_on)
 
     def to_xml(self) -> Element:
-        """Return the ``<ScalarVariable>`` node with ``unit`` on its ``<Real>``.
+        """Return the ``<ScalarVariable>`` node with ``unit`` and an exact ``start`` on its ``<Real>``.
 
         Returns
         -------
@@ -67,7 +67,12 @@ class Real(_Real):
             The node.
         """
         node = super().to_xml()
-        node.find("Real").set("unit", self.unit)
+        real = node.find("Real")
+        real.set("unit", self.unit)
+        if self.start is not None:
+            # pythonfmu writes 16 significant digits, which does not always read back as the
+            # same double (pi/18 does not): a master applying the XML start would move the FMU.
+            real.set("start", repr(float(self.start)))
         return node
 
 
