@@ -351,12 +351,9 @@ def ssp_parameter_set(ssp: str | Path) -> ParameterSet:
         for binding in component.parameterBindings:
             for values in binding.parameterValues:
                 for p in values.parameters:
-                    value = {"Real": float, "Integer": int}.get(p.type, str)(p.value)
-                    if p.type == "Boolean":
-                        value = p.value in ("true", "1")
-                    merged.parameters.append(
-                        Parameter(name=f"{component.name}.{p.name}", type=p.type, value=value, unit=p.unit)
-                    )
+                    name = f"{component.name}.{p.name}"
+                    value = _typed(p.value, p.type, name)
+                    merged.parameters.append(Parameter(name=name, type=p.type, value=value, unit=p.unit))
     return merged
 
 
