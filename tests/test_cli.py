@@ -37,7 +37,8 @@ def test_simulate_writes_every_output(fmus, tmp_path):
 @pytest.mark.parametrize(
     ("args", "code", "text"),
     [
-        (("--set", "plant.mb=-3"), 1, "parameter mb = -3.0 must be > 0"),
+        (("--set", "plant.mb=-3"), 1, "plant: parameter mb = -3.0 is out of range: allowed (0, inf)"),
+        (("--set", "controller.phi=0"), 1, "controller: parameter phi = 0.0 is out of range: allowed (0, inf)"),
         (("--set", "plant.mb"), 2, "expected instance.variable=value"),
         (("--set", "ctrl.phi=1"), 1, "no instance 'ctrl'"),
         (("--step", "-1"), 1, "step size must be a positive"),

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from mwip_cosim.inprocess import COLUMNS, simulate_inprocess
-from mwip_cosim.master import CosimError
+from mwip_cosim.master import CosimError, simulate
 from mwip_cosim.metrics import late_max_abs
 from mwip_cosim.reference import simulate_reference
-from mwip_cosim.scenario import simulate_closed_loop
+from mwip_cosim.scenario import CLOSED_LOOP, closed_loop_fmus, simulate_closed_loop
 
 pytestmark = pytest.mark.integration
 
@@ -105,9 +105,22 @@ def test_failed_step_stops_with_a_clear_message_and_keeps_rows(fmus, failing_pla
     assert not np.isnan(rows).any()
 
 
-def test_bad_parameter_is_refused_at_initialization(fmus):
-    with pytest.raises(CosimError, match=r"plant: initialization failed: parameter mb = -1.0 must be > 0"):
+def test_bad_parameter_is_refused_before_the_run(fmus):
+    with pytest.raises(CosimError, match=r"invalid parameters: plant: parameter mb = -1.0 is out of range"):
         simulate_closed_loop(fmus, stop_time=0.01, parameters={"plant.mb": "-1"})
+
+
+def test_bad_parameter_is_refused_by_the_fmu_with_fmi2error(fmus):
+    """The generic master does not pre-check: the FMU itself refuses, with fmi2Error and the reason.
+
+    The first call that needs the model is the master's read of the outputs in Initialization Mode.
+    """
+    with pytest.raises(
+        CosimError,
+        match=r"plant: fmi2GetReal returned Error at t = 0 s: parameter mb = -1.0 is out of range: "
+        r"allowed \(0, inf\)",
+    ):
+        simulate(closed_loop_fmus(fmus), CLOSED_LOOP, stop_time=0.01, step_size=1e-3, parameters={"plant.mb": -1.0})
 
 
 @pytest.mark.parametrize(

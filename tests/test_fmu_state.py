@@ -139,7 +139,8 @@ for inst in (plant, ctrl):
 vr = [v.valueReference for v in plant.md.modelVariables if v.name == "theta_b"]
 before = plant.fmu.getReal(vr)
 blob = ctrl.fmu.serializeFMUstate(ctrl.fmu.getFMUState())
-plant.fmu.setFMUState(plant.fmu.deSerializeFMUstate(blob))
+status = plant.fmu._functions["fmi2SetFMUstate"](plant.component, plant.fmu.deSerializeFMUstate(blob))
+assert status == 3, status  # fmi2Error
 assert plant.fmu.getReal(vr) == before
 print("\\n".join(f"{r.instance} {r.status} {r.message}" for r in log))
 plant.free()

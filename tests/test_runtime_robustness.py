@@ -15,7 +15,7 @@ pytestmark = pytest.mark.integration
 
 SCRIPT = textwrap.dedent(
     """
-    import gc, sys
+    import ctypes, gc, sys
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
@@ -31,11 +31,13 @@ SCRIPT = textwrap.dedent(
             fmu.setupExperiment(startTime=0.0)
             fmu.enterInitializationMode()
             if i % 3 == 1:
-                fmu.setReal([vr["mb"]], [-1.0])  # invalid: logged, then doStep is refused
-            fmu.exitInitializationMode()
+                fmu.setReal([vr["mb"]], [-1.0])  # invalid: fmi2Error with a message, then doStep is refused
+            status = fmu._functions["fmi2ExitInitializationMode"](fmu.component)
+            assert status == (3 if i % 3 == 1 else 0), (model, i, status)
             status = fmu._functions["fmi2DoStep"](fmu.component, 0.0, 1e-3, 1)
-            assert status == (2 if i % 3 == 1 else 0), (model, i, status)
-            fmu.getReal(list(vr.values())[:3])
+            assert status == (3 if i % 3 == 1 else 0), (model, i, status)
+            fmu._functions["fmi2GetReal"](fmu.component, (ctypes.c_uint * 3)(*list(vr.values())[:3]), 3,
+                                          (ctypes.c_double * 3)())
             fmu.terminate()
             fmu.freeInstance()
             gc.collect()

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import zipfile
@@ -72,6 +74,92 @@ class BuildError(RuntimeError):
     """An FMU could not be built or did not validate."""
 
 
+#: The FMU's Linux binary: forwards to pythonfmu's runtime and returns the slave's real status.
+SHIM_SOURCE = Path(__file__).resolve().parent / "shim" / "fmi2_status_shim.c"
+
+#: Name of pythonfmu's runtime inside an FMU whose binary is the shim.
+RUNTIME_NAME = "pythonfmu_runtime.so"
+
+
+def compile_shim(out: Path, quiet: bool = False) -> Path | None:
+    """Compile :data:`SHIM_SOURCE` into ``out``, or return None (with a warning) without a C compiler.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        Directory for ``shim.so``.
+    quiet : bool, optional
+        No warning on stderr.
+
+    Returns
+    -------
+    pathlib.Path or None
+        The library.
+    """
+    if sys.platform != "linux":
+        return None
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    target = out / "shim.so"
+    command = [cc or "cc", "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-o", str(target), str(SHIM_SOURCE)]
+    try:
+        if cc is None:
+            raise FileNotFoundError("no C compiler (cc, gcc, clang) on PATH")
+        subprocess.run([*command, "-ldl", "-lpthread"], check=True, capture_output=True, text=True)
+    except (OSError, subprocess.CalledProcessError) as exc:
+        detail = getattr(exc, "stderr", "") or str(exc)
+        if not quiet:
+            print(
+                f"warning: cannot compile the FMI status shim ({detail.strip().splitlines()[-1]}); the FMUs "
+                "keep pythonfmu's binary, which reports invalid input as fmi2Discard/OK instead of fmi2Error",
+                file=sys.stderr,
+            )
+        return None
+    return target
+
+
+def default_problems(fmu: Path) -> list[str]:
+    """What the FMU's own parameter check says of its start values (must be nothing).
+
+    Parameters
+    ----------
+    fmu : pathlib.Path
+        A built FMU.
+
+    Returns
+    -------
+    list of str
+        The problems.
+    """
+    from .scenario import parameter_problems
+
+    return parameter_problems({fmu.stem: fmu})
+
+
+def install_shim(fmu: Path, shim: Path, model: str) -> None:
+    """Make the shim the FMU's ``binaries/linux64/<model>.so``; pythonfmu's runtime moves beside it.
+
+    Parameters
+    ----------
+    fmu : pathlib.Path
+        The FMU, rewritten in place.
+    shim : pathlib.Path
+        The compiled shim.
+    model : str
+        Model identifier.
+    """
+    binary = f"binaries/linux64/{model}.so"
+    tmp = fmu.with_suffix(".tmp")
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == binary:
+                dst.writestr(f"binaries/linux64/{RUNTIME_NAME}", data)
+                dst.write(shim, binary)
+            else:
+                dst.writestr(item, data)
+    os.replace(tmp, fmu)
+
+
 def source_dir() -> Path:
     """Directory of the :mod:`mwip` package that the FMUs bundle.
 
@@ -103,6 +191,7 @@ def source_tag() -> str:
         digest.update(b"\0")
         digest.update(path.read_bytes())
         digest.update(b"\0")
+    digest.update(SHIM_SOURCE.read_bytes())
     return digest.hexdigest()[:12]
 
 
@@ -221,6 +310,7 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
     loaded = set(sys.modules)
     with tempfile.TemporaryDirectory(prefix="mwip_build_") as staging:
         staging = Path(staging)
+        shim = compile_shim(staging, quiet)
         for spec in specs:
             package = bundled_package(spec.model, tag)
             shutil.copytree(source_dir(), staging / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
@@ -244,7 +334,9 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
                     del sys.modules[name]
                 if str(staging) in sys.path:
                     sys.path.remove(str(staging))
-            problems = validate(path)
+            if shim is not None:
+                install_shim(Path(path), shim, spec.model)
+            problems = validate(path) + default_problems(Path(path))
             if problems:
                 raise BuildError(
                     f"{spec.model}: fmpy validate found {len(problems)} problem(s): " + "; ".join(problems)

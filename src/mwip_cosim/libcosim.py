@@ -8,25 +8,33 @@ algorithm. What it does, measured on libcosimpy 0.0.6 (libcosim 0.11.2):
   therefore reaches the plant one step later than in our Gauss-Seidel
   master, and the run matches ours with ``algorithm="jacobi"``;
 - in Initialization Mode it repeats a set-inputs / read-outputs cycle, so
-  the controller starts from the plant's initial state;
-- the FMUs run in a libcosim worker thread (pythonfmu takes the GIL).
+  the controller starts from the plant's initial state.
+
+The execution is built from an SSD (:func:`~.ssp.build_ssd`) of the same FMU
+files and connections, with ``numWorkerThreads="0"``: with its default
+worker threads (``CosimExecution.from_step_size``), libcosim 0.11 aborts the
+whole host process (``std::terminate``) when an FMU returns fmi2Error, as ours
+do for invalid input. In the calling thread the error is a failed
+``simulate_until`` with the FMU's message, and Python FMUs run 2.5x faster.
 
 libcosimpy pitfalls this module works around, each a crash or a silent loss:
 
-- ``from_step_size`` takes integer nanoseconds; a float such as ``1e-3``
-  gives a NULL execution and a segfault at the next call;
 - libcosimpy never checks handles, so missing FMU files are checked first;
 - ``create_time_series()`` keeps only the last 10000 samples unless given a
   buffer size;
 - ``time_series_real_samples`` drops the last sample of any read that
   includes step 0, so step 0 is read alone;
 - the time-series observer records no Booleans: Boolean outputs are read at
-  the end only, by a last-value observer added before the last step.
+  the end only, by a last-value observer added before the last step;
+- step sizes are integer nanoseconds (``from_step_size(1e-3)`` gives a NULL
+  execution and a segfault at the next call).
 """
 
 from __future__ import annotations
 
 import math
+import shutil
+import tempfile
 import time
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -92,7 +100,7 @@ def simulate_libcosim(
     CosimError
         On a bad setup or a failed step (with libcosim's message).
     """
-    VarType, Execution, LogLevel, log_output_level, Observer, LocalSlave = _libcosimpy()
+    VarType, Execution, LogLevel, log_output_level, Observer, _ = _libcosimpy()
     log_output_level(LogLevel.WARNING)  # its default prints debug lines
     step_ns = round(step_size * NANOSECONDS)
     if not (math.isfinite(step_size) and step_ns > 0 and abs(step_ns - step_size * NANOSECONDS) < 1e-3):
@@ -104,14 +112,50 @@ def simulate_libcosim(
         if not Path(path).is_file():
             raise CosimError(f"{name}: FMU {path} not found")
 
-    execution = Execution.from_step_size(step_size=step_ns)
-    slaves = {name: LocalSlave(fmu_path=str(path), instance_name=name) for name, path in fmus.items()}
+    with tempfile.TemporaryDirectory(prefix="mwip_libcosim_") as tmp:
+        execution = _execution(Execution, Path(tmp), fmus, list(connections), parameters or {}, stop_time, step_size)
+        return _run(execution, VarType, Observer, n_steps, step_ns, stop_time)
+
+
+def _execution(Execution, tmp: Path, fmus, connections, parameters, stop_time: float, step_size: float):
+    """A libcosim execution of the FMUs from an SSD written into ``tmp``.
+
+    Built from an SSD rather than with ``from_step_size``: libcosim 0.11
+    aborts the host process (``std::terminate``) when an FMU returns
+    fmi2Error in one of its worker threads, and only the OSP annotation of an
+    SSD (``numWorkerThreads="0"``) runs the FMUs in the calling thread, where
+    the error becomes a failed ``simulate_until``. It is also 2.5x faster for
+    Python FMUs, which serialise on the GIL anyway.
+    """
+    from fmpy import read_model_description
+
+    from .ssp import build_ssd
+
+    values: dict[str, dict[str, tuple[object, str | None, str]]] = {name: {} for name in fmus}
+    for qualified, value in parameters.items():
+        inst, var = Connection.split(qualified)
+        if inst not in fmus:
+            raise CosimError(f"cannot set {qualified}: no instance {inst!r}")
+        md_vars = {v.name: v for v in read_model_description(str(fmus[inst])).modelVariables}
+        if var not in md_vars:
+            raise CosimError(f"cannot set {qualified}: {Path(fmus[inst]).name} has no variable {var!r}")
+        values[inst][var] = (float(value), md_vars[var].unit, "Real")
+    local = {}
+    (tmp / "resources").mkdir()
+    for name, path in fmus.items():
+        local[name] = tmp / "resources" / f"{name}_{Path(path).name}"
+        shutil.copyfile(path, local[name])
+    ssd, ssv_files = build_ssd(local, values, tuple(connections), stop_time, step_size)
+    (tmp / "SystemStructure.ssd").write_bytes(ssd)
+    for rel, text in ssv_files.items():
+        (tmp / rel).write_bytes(text)
+    return Execution.from_ssp_file(str(tmp))
+
+
+def _run(execution, VarType, Observer, n_steps: int, step_ns: int, stop_time: float) -> dict[str, object]:
     series = last = None
     try:
-        index = {name: execution.add_local_slave(slave) for name, slave in slaves.items()}
-        for name, i in index.items():
-            if i < 0:
-                raise CosimError(f"libcosim cannot load {name}: {_error()}")
+        index = {info.name.decode(): info.index for info in execution.slave_infos()}
         variables = {name: {v.name.decode(): v for v in execution.slave_variables(i)} for name, i in index.items()}
 
         def ref(qualified: str):
@@ -119,13 +163,6 @@ def simulate_libcosim(
             if inst not in variables or var not in variables[inst]:
                 raise CosimError(f"unknown variable {qualified!r}")
             return index[inst], variables[inst][var].reference
-
-        for conn in connections:
-            if execution.connect_real_variables(*ref(conn.source), *ref(conn.target)) != 0:
-                raise CosimError(f"libcosim cannot connect {conn.source} -> {conn.target}: {_error()}")
-        for qualified, value in (parameters or {}).items():
-            if not execution.real_initial_value(*ref(qualified), float(value)):
-                raise CosimError(f"libcosim cannot set {qualified} = {value!r}: {_error()}")
 
         def outputs(type_code: int) -> list[tuple[str, str]]:
             return [
@@ -176,4 +213,3 @@ def simulate_libcosim(
         # Release now, execution first: otherwise libcosim may leave its unpacked FMUs in /tmp.
         del execution
         del series, last
-        slaves.clear()

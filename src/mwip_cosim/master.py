@@ -26,6 +26,9 @@ from __future__ import annotations
 
 import ctypes
 import math
+import shutil
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -41,6 +44,18 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 # its callbacks must outlive every instance, so they are never released.
 _KEEPALIVE: list[object] = []
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+# ...so a message may reach any master's callback: every callback routes it by the FMI instance
+# name, which is unique among the live instances of the process (see _Instance).
+_ROUTES: dict[str, tuple[list, str]] = {}
+_ROUTES_LOCK = threading.Lock()
+
+
+def _route(env, instance_name, status, category, message) -> None:  # noqa: ARG001 - FMI signature
+    with _ROUTES_LOCK:
+        target = _ROUTES.get(_text(instance_name))
+    if target is not None:
+        log, name = target
+        log.append(LogRecord(name, status, _text(category), _text(message)))
 
 
 class CosimError(RuntimeError):
@@ -187,7 +202,9 @@ def write_csv(path: str | Path, names: Sequence[str], data: np.ndarray) -> Path:
 class _Instance:
     """One instantiated FMU with cached value references and bound FMI functions."""
 
-    def __init__(self, name: str, path: Path, log: list[LogRecord], logging_on: bool) -> None:
+    def __init__(
+        self, name: str, path: Path, log: list[LogRecord], logging_on: bool, unzipdir: Path | None = None
+    ) -> None:
         from fmpy import calloc, extract, free, read_model_description
         from fmpy.fmi2 import (
             FMU2Slave,
@@ -198,19 +215,26 @@ class _Instance:
         )
 
         self.name = name
+        self.log = log
         if not path.is_file():
             raise CosimError(f"{name}: FMU {path} not found (build it with `python build_fmus.py`)")
         self.md = read_model_description(str(path))
         if self.md.coSimulation is None:
             raise CosimError(f"{name}: {path} is not a co-simulation FMU")
-        self.unzipdir = extract(str(path))
+        # An unpacked directory given by the caller is the caller's; our own is removed by free().
+        self.owns_unzipdir = unzipdir is None
+        self.unzipdir = extract(str(path)) if unzipdir is None else str(unzipdir)
         self.variables = {v.name: v for v in self.md.modelVariables}
 
-        def logger(env, instance_name, status, category, message):  # noqa: ARG001 - FMI signature
-            # pythonfmu 0.7 keeps one logger for all its FMUs in a process: trust the name it passes.
-            log.append(LogRecord(_text(instance_name) or name, status, _text(category), _text(message)))
+        with _ROUTES_LOCK:
+            # Two masters in one process may both have a "plant": the FMI name is made unique.
+            self.fmi_name, n = name, 1
+            while self.fmi_name in _ROUTES:
+                n += 1
+                self.fmi_name = f"{name}~{n}"
+            _ROUTES[self.fmi_name] = (log, name)
 
-        self._logger = fmi2CallbackLoggerTYPE(logger)
+        self._logger = fmi2CallbackLoggerTYPE(_route)
         _KEEPALIVE.append(self._logger)
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = self._logger
@@ -228,9 +252,16 @@ class _Instance:
             guid=self.md.guid,
             unzipDirectory=self.unzipdir,
             modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=name,
+            instanceName=self.fmi_name,
         )
-        self.fmu.instantiate(callbacks=callbacks, loggingOn=logging_on)
+        try:
+            self.fmu.instantiate(callbacks=callbacks, loggingOn=logging_on)
+        except Exception as exc:
+            with _ROUTES_LOCK:
+                _ROUTES.pop(self.fmi_name, None)
+            if self.owns_unzipdir:
+                shutil.rmtree(self.unzipdir, ignore_errors=True)
+            raise CosimError(f"{name}: {path.name} cannot be instantiated ({exc}){_errors(log, self)}") from None
         self.freed = False
         f = self.fmu._functions
         self.component = self.fmu.component
@@ -267,7 +298,8 @@ class _Instance:
     def check(self, status: int, function: str, t: float | None = None) -> None:
         if status > 1:
             at = "" if t is None else f" at t = {t:.9g} s"
-            raise CosimError(f"{self.name}: {function} returned {_STATUS[status] if status < 6 else status}{at}")
+            name = _STATUS[status] if status < 6 else status
+            raise CosimError(f"{self.name}: {function} returned {name}{at}{_errors(self.log, self)}")
 
     def set_start_value(self, name: str, value: float | int | bool | str) -> None:
         var = self.variable(name)
@@ -298,6 +330,11 @@ class _Instance:
                 self.fmu.freeInstance()
             except Exception:
                 pass
+            with _ROUTES_LOCK:
+                _ROUTES.pop(self.fmi_name, None)
+            if self.owns_unzipdir:
+                # Safe once freed: the slave's modules are imported and cached at instantiation.
+                shutil.rmtree(self.unzipdir, ignore_errors=True)
 
 
 def _text(value: bytes | None) -> str:
@@ -528,10 +565,18 @@ def _run(
     message, completed = "", True
     k = 0
     wall = time.perf_counter()
+    # Ctrl-C sets a flag that the loop reads after a whole step: a KeyboardInterrupt raised inside
+    # an FMU's Python code (pythonfmu runs it in our thread) would abort that FMU mid-step.
+    interrupted = [False]
+    previous_handler = None
+    if threading.current_thread() is threading.main_thread():
+        previous_handler = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.__setitem__(0, True))
     try:
         steppers = [(inst, inst.do_step, inst.component) for inst in (instances[n] for n in order)]
         every = max(1, n_steps // 100)
         for k in range(n_steps):
+            if interrupted[0]:
+                raise KeyboardInterrupt
             t = t0 + k * h
             for inst, do_step, component in steppers:
                 status = do_step(component, t, h, 1)
@@ -550,6 +595,9 @@ def _run(
         completed, message = False, str(exc)
     except KeyboardInterrupt:
         completed, message = False, f"interrupted at t = {t0 + k * h:.9g} s"
+    finally:
+        if previous_handler is not None:
+            signal.signal(signal.SIGINT, previous_handler)
     wall = time.perf_counter() - wall
     rows = k + 1 if completed else _rows_done(data)
     return CosimResult(names, units, data[:rows], completed, message, log, wall)

@@ -51,6 +51,45 @@ def closed_loop_fmus(fmus_dir: str | Path, controller: str = "tsmc-ndo") -> dict
     return {"plant": fmus_dir / PLANT_FMU, "controller": fmus_dir / CONTROLLERS[controller]}
 
 
+def parameter_problems(fmus: Mapping[str, Path], parameters: Mapping[str, object] | None = None) -> list[str]:
+    """What the FMUs would refuse at ``fmi2ExitInitializationMode``, found before any run.
+
+    The start values of each FMU's parameters, overridden by ``parameters``,
+    go through the FMU's own check (:data:`mwip.core.validation.PROBLEMS`).
+
+    Parameters
+    ----------
+    fmus : mapping of str to pathlib.Path
+        Instance name to FMU file.
+    parameters : mapping, optional
+        ``{"plant.mb": 300.0}``; names of other instances or variables are left to the master.
+
+    Returns
+    -------
+    list of str
+        One line per problem, prefixed with the instance name.
+    """
+    from fmpy import read_model_description
+
+    from mwip.core.validation import PROBLEMS
+
+    problems = []
+    for name, path in fmus.items():
+        if not Path(path).is_file():
+            continue  # the master reports the missing file
+        md = read_model_description(str(path))
+        check = PROBLEMS.get(md.coSimulation.modelIdentifier)
+        if check is None:
+            continue
+        values: dict[str, object] = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
+        for ref, value in (parameters or {}).items():
+            instance, _, var = ref.partition(".")
+            if instance == name and var in values:
+                values[var] = value
+        problems += [f"{name}: {problem}" for problem in check(values)]
+    return problems
+
+
 def simulate_closed_loop(
     fmus_dir: str | Path,
     controller: str = "tsmc-ndo",
@@ -87,8 +126,12 @@ def simulate_closed_loop(
     CosimResult
         The trajectory.
     """
+    fmus = closed_loop_fmus(fmus_dir, controller)
+    problems = parameter_problems(fmus, parameters)
+    if problems:
+        raise CosimError("invalid parameters: " + "; ".join(problems))
     return simulate(
-        closed_loop_fmus(fmus_dir, controller),
+        fmus,
         CLOSED_LOOP,
         stop_time=stop_time,
         step_size=step,

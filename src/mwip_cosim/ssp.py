@@ -40,7 +40,7 @@ import numpy as np
 
 from .atomic import atomic_write
 from .master import Connection, CosimError
-from .scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, closed_loop_fmus
+from .scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, closed_loop_fmus, parameter_problems
 
 if TYPE_CHECKING:
     from fmpy.ssp.ssd import ParameterSet
@@ -312,6 +312,9 @@ def export_ssp(
         if not path.is_file():
             raise CosimError(f"{path} not found; build the FMUs first: mwip-cosim build --out {Path(fmus_dir)}")
     values = _parameter_values(fmus, parameters or {})
+    problems = parameter_problems(fmus, {f"{c}.{v}": val for c, vs in values.items() for v, (val, _, _) in vs.items()})
+    if problems:
+        raise CosimError("invalid parameters: " + "; ".join(problems))
     ssd, ssv_files = build_ssd(fmus, values, CLOSED_LOOP, stop_time, step)
 
     def write(f) -> None:

@@ -15,6 +15,8 @@ References
 
 from __future__ import annotations
 
+import math
+
 from .control import lqr_torque, tsmc_ndo_torque, tsmc_torque
 from .model import plant_advance
 from .observer import disturbance_estimate, initial_observer_state, observer_trapezoid_step
@@ -22,6 +24,9 @@ from .params import LqrGains, MwipParams, TsmcGains, TsmcNdoGains, inertia
 from .surface import cubic_coefficients, reference_trajectory
 
 State = tuple[float, float, float, float]
+
+#: Most RK4 substeps one communication step may take (a guard against a tiny ``max_substep``).
+MAX_SUBSTEPS = 1_000_000
 
 
 class PlantModel:
@@ -104,13 +109,33 @@ class PlantModel:
         -------
         bool
             True if the body fell during this step.
+
+        Raises
+        ------
+        ValueError
+            If the step needs more than :data:`MAX_SUBSTEPS` substeps.
+        FloatingPointError
+            If the state would not be finite at the end (absurd inputs); the
+            state is left as it was.
         """
         if self.t_fall is not None:
             return False
+        substeps = math.ceil(h / self.max_substep)
+        if substeps > MAX_SUBSTEPS:
+            raise ValueError(
+                f"a step of {h!r} s would take {substeps:.3g} RK4 substeps of at most {self.max_substep!r} s; "
+                f"allowed at most {MAX_SUBSTEPS}: raise max_substep or shorten the step"
+            )
         amplitude, omega, phase = self.disturbance
-        self.state, self.t_fall = plant_advance(
+        state, t_fall = plant_advance(
             self.k, self.Dw, self.Db, t, self.state, h, u, (amplitude, omega, phase, tau_ext), self.max_substep
         )
+        if not all(math.isfinite(x) for x in state):
+            raise FloatingPointError(
+                f"the state left the finite range over [{t!r}, {t + h!r}] s with u = {u!r} N.m, "
+                f"tau_ext = {tau_ext!r} N.m; the step is refused and the state kept"
+            )
+        self.state, self.t_fall = state, t_fall
         return self.t_fall is not None
 
 

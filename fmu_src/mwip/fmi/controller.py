@@ -45,6 +45,7 @@ class ControllerSlave(MwipSlave):
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self._inputs = list(PAPER_INITIAL_STATE)
+        self._step_warned = False
 
     def declare_nominal(self) -> None:
         """Declare the nominal-model parameters of :data:`NOMINAL_DOCS`."""
@@ -89,31 +90,15 @@ class ControllerSlave(MwipSlave):
         if self._core is not None:
             self._core.set_input(index, value)
 
-    def check_parameters(self) -> list[str]:
-        """Finite parameters, and a physical nominal model where there is one.
-
-        Returns
-        -------
-        list of str
-            The problems.
-        """
-        problems = super().check_parameters()
-        for name in ("mw", "Iw", "r", "mb", "Ib", "l"):
-            if name in self.params and not self.params[name] > 0.0:
-                problems.append(f"parameter {name} = {self.params[name]!r} must be > 0")
-        if "g" in self.params and not self.params["g"] >= 0.0:
-            problems.append(f"parameter g = {self.params['g']!r} must be >= 0")
-        return problems
-
     def adapter_state(self) -> dict:
-        """The held inputs.
+        """The held inputs and whether the step warning has been logged.
 
         Returns
         -------
         dict
-            ``{"inputs": [...]}``.
+            JSON-serialisable values.
         """
-        return {"inputs": list(self._inputs)}
+        return {"inputs": list(self._inputs), "step_warned": self._step_warned}
 
     def restore_adapter_state(self, state: dict) -> None:
         """Restore the held inputs.
@@ -124,6 +109,7 @@ class ControllerSlave(MwipSlave):
             A value of :meth:`adapter_state`.
         """
         self._inputs = [float(x) for x in state["inputs"]]
+        self._step_warned = bool(state["step_warned"])
 
     def exit_initialization_mode(self) -> None:
         """Check the parameters, then freeze the initial values from the inputs held now.
@@ -141,7 +127,18 @@ class ControllerSlave(MwipSlave):
                 self._problems = [f"starting the controller failed: {exc!r}"]
                 self.log(f"{self._problems[0]}\n{traceback.format_exc()}", Fmi2Status.error)
 
+    #: The largest communication step [s] found stable on the paper's scenario (``mwip-cosim paper``
+    #: bisects it); None where none is documented. A larger step logs a warning, once.
+    max_stable_step: float | None = None
+
     def step(self, current_time: float, step_size: float) -> bool:
         """Move the controller to ``current_time + step_size``."""
+        if self.max_stable_step is not None and step_size > self.max_stable_step and not self._step_warned:
+            self._step_warned = True
+            self.log(
+                f"communication step h = {step_size!r} s exceeds {self.max_stable_step!r} s, the largest step found "
+                "stable on the paper's scenario: the closed loop may be unstable",
+                Fmi2Status.warning,
+            )
         self.core.step(current_time, step_size)
         return True

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 from pythonfmu.enums import Fmi2Status
 
 from ..core.components import PlantModel
@@ -11,7 +9,6 @@ from ..core.params import PAPER_DISTURBANCE, PAPER_INITIAL_STATE, TRUE, MwipPara
 from .slave import MwipSlave
 
 _STATE = ("theta_w", "omega_w", "theta_b", "omega_b")
-_PHYSICAL = ("mw", "Iw", "r", "mb", "Ib", "l")
 
 
 class MwipPlant(MwipSlave):
@@ -123,23 +120,15 @@ class MwipPlant(MwipSlave):
         disturbance = (p["tau_ex_amplitude"], p["tau_ex_omega"], p["tau_ex_phase"])
         return PlantModel(params, state, disturbance, p["max_substep"])
 
-    def check_parameters(self) -> list[str]:
-        """Finite parameters, positive masses, inertias and lengths, |theta_b0| < pi/2."""
-        problems = super().check_parameters()
-        for name in (*_PHYSICAL, "max_substep"):
-            if not self.params[name] > 0.0:
-                problems.append(f"parameter {name} = {self.params[name]!r} must be > 0")
-        for name in ("Db", "Dw", "g"):
-            if not self.params[name] >= 0.0:
-                problems.append(f"parameter {name} = {self.params[name]!r} must be >= 0")
-        if not abs(self.params["theta_b0"]) < 0.5 * math.pi:
-            problems.append(f"parameter theta_b0 = {self.params['theta_b0']!r} must lie in (-pi/2, pi/2)")
-        return problems
-
     def step(self, current_time: float, step_size: float) -> bool:
         """Advance the plant with ``u`` and ``tau_ext`` held."""
         plant = self.core
-        if plant.step(current_time, step_size, self.u, self.tau_ext) and not self._fall_logged:
+        try:
+            fell = plant.step(current_time, step_size, self.u, self.tau_ext)
+        except (ValueError, FloatingPointError) as exc:
+            self.log(f"doStep(t={current_time!r}, h={step_size!r}) refused: {exc}", Fmi2Status.error)
+            return False
+        if fell and not self._fall_logged:
             self._fall_logged = True
             self.log(
                 f"the body has fallen: theta_b reached {plant.state[2]:+.6f} rad at t = {plant.t_fall:.6f} s; "

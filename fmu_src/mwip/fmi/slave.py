@@ -29,7 +29,9 @@ fmi2Discard from the next ``fmi2DoStep``.
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -37,8 +39,47 @@ from xml.etree.ElementTree import Element
 
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Boolean as _Boolean
+from pythonfmu.variables import Integer as _Integer
+from pythonfmu.variables import Real as _Real
+from pythonfmu.variables import String as _String
 
+from ..core.validation import PROBLEMS
 from .variables import Boolean, Real, unit_definitions
+
+
+def status_channel(model: str, resources: str | None) -> Any:
+    """The int in which this slave reports its FMI status to the FMU's binary, or None.
+
+    The binary of our FMUs (``fmi2_status_shim.c``) publishes one int per
+    instance in ``mwip_pending_status`` while pythonfmu constructs the slave,
+    and returns ``max(runtime status, int)`` from every call. pythonfmu's own
+    binary (an FMU built without a C compiler, or on Windows) has no such
+    symbol: then None, and errors stay as pythonfmu reports them.
+
+    Parameters
+    ----------
+    model : str
+        Model identifier (the binary is ``<model>.so``).
+    resources : str or None
+        The FMU's resources directory.
+
+    Returns
+    -------
+    ctypes.c_int or None
+        The channel.
+    """
+    if not resources or os.name != "posix":
+        return None
+    import ctypes
+
+    binary = os.path.join(os.path.dirname(os.path.normpath(resources)), "binaries", "linux64", f"{model}.so")
+    try:
+        library = ctypes.CDLL(binary, mode=os.RTLD_NOLOAD | os.RTLD_NOW)
+        address = ctypes.c_void_p.in_dll(library, "mwip_pending_status").value
+    except (OSError, ValueError):
+        return None
+    return ctypes.c_int.from_address(address) if address else None
 
 
 class ParameterError(ValueError):
@@ -65,6 +106,25 @@ class MwipSlave(Fmi2Slave):
         self._initialized = False
         self._problems: list[str] = []
         self.start_time = 0.0
+        self._status = status_channel(type(self).__name__, self.resources)
+        self._unavailable: list[str] = []
+
+    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None, debug: Any = None) -> None:
+        """Log through the FMI logger; a warning or an error also becomes the status of the current FMI call.
+
+        Parameters
+        ----------
+        msg : str
+            The message.
+        status : pythonfmu.enums.Fmi2Status, optional
+            Its status.
+        category : str, optional
+            Log category (default from the status).
+        debug : object, optional
+            Ignored (pythonfmu's deprecated argument).
+        """
+        super().log(msg, status, category)
+        self._raise_status(status)
 
     # -- declaration helpers -------------------------------------------------
 
@@ -91,7 +151,7 @@ class MwipSlave(Fmi2Slave):
                 variability=Fmi2Variability.fixed,
                 description=f"{description} [{unit}]",
                 getter=lambda: self.params[name],
-                setter=lambda v: self._set_parameter(name, v),
+                setter=self._guarded_parameter(name),
             )
         )
 
@@ -119,9 +179,28 @@ class MwipSlave(Fmi2Slave):
                 variability=Fmi2Variability.continuous,
                 description=f"{description} [{unit}]",
                 getter=getter,
-                setter=setter,
+                setter=self._guarded_input(name, getter, setter),
             )
         )
+
+    def _guarded_input(
+        self, name: str, getter: Callable[[], float], setter: Callable[[float], None]
+    ) -> Callable[[float], None]:
+        """Wrap an input setter: a non-finite value is refused (error status), an exception is logged."""
+
+        def guarded(value: float) -> None:
+            try:
+                if not math.isfinite(value):
+                    self.log(
+                        f"input {name} = {value!r} refused: allowed finite values; kept {getter()!r}",
+                        Fmi2Status.error,
+                    )
+                    return
+                setter(value)
+            except Exception as exc:
+                self.log(f"setting {name} failed: {exc!r}\n{traceback.format_exc()}", Fmi2Status.error)
+
+        return guarded
 
     def output(
         self,
@@ -184,6 +263,8 @@ class MwipSlave(Fmi2Slave):
         if self._core is None:
             problems = self.check_parameters()
             if problems:
+                # Before initialization outputs may be read many times: log a set of problems once.
+                # exitInitializationMode logs them again, since its status must say so.
                 if problems != self._problems:
                     for problem in problems:
                         self.log(problem, Fmi2Status.error)
@@ -194,19 +275,129 @@ class MwipSlave(Fmi2Slave):
         return self._core
 
     def _guarded(self, name: str, getter: Callable[[], Any]) -> Callable[[], Any]:
-        """Wrap an output getter: on any exception, log it and return the last good value."""
-        last: list[Any] = [None]
+        """Wrap an output getter: when the value cannot be computed, or is not finite, read 0.0 with fmi2Error.
+
+        0.0 (no torque, for ``u``) rather than a last good value: a fallback
+        that depends on history would be hidden state that no FMU state
+        captures.
+        """
 
         def guarded() -> Any:
             try:
-                last[0] = getter()
+                value = getter()
             except ParameterError:
-                pass  # already logged by ``core``
+                self._unavailable.append(name)  # reported once per FMI call, by get_real / get_boolean
+                return 0.0
             except Exception as exc:
                 self.log(f"reading {name} failed: {exc!r}\n{traceback.format_exc()}", Fmi2Status.error)
-            return 0.0 if last[0] is None else last[0]
+                return 0.0
+            if isinstance(value, float) and not math.isfinite(value):
+                self.log(
+                    f"output {name} = {value!r} is not finite (inputs out of the model's range?); read as 0.0",
+                    Fmi2Status.error,
+                )
+                return 0.0
+            return value
 
         return guarded
+
+    # pythonfmu's accessors raise on an unknown value reference, a wrong type or a variable with
+    # no setter (an output): that would be fmi2Fatal and a corrupted host. These never raise.
+
+    def _get(self, kind: str, cls: type, vrs: list[int], convert: Callable[[Any], Any], default: Any) -> list[Any]:
+        self._unavailable = []
+        values, bad = [], []
+        try:
+            for vr in vrs:
+                var = self.vars.get(vr)
+                if not isinstance(var, cls):
+                    bad.append(vr)
+                    values.append(default)
+                else:
+                    values.append(convert(var.getter()))
+        except KeyboardInterrupt:
+            self._interrupted(f"fmi2Get{kind}")
+            values += [default] * (len(vrs) - len(values))
+        except Exception as exc:
+            self.log(f"fmi2Get{kind} failed: {exc!r}\n{traceback.format_exc()}", Fmi2Status.error)
+            values += [default] * (len(vrs) - len(values))
+        if bad:
+            self.log(f"fmi2Get{kind}: no {kind} variable has value reference {bad}", Fmi2Status.error)
+        self._report_unavailable()
+        return values
+
+    def _set(self, kind: str, cls: type, vrs: list[int], values: list[Any]) -> None:
+        try:
+            for vr, value in zip(vrs, values):
+                var = self.vars.get(vr)
+                if not isinstance(var, cls):
+                    self.log(f"fmi2Set{kind}: no {kind} variable has value reference {vr}", Fmi2Status.error)
+                elif var.setter is None:
+                    self.log(f"{var.name} is an {var.causality.name}: it cannot be set", Fmi2Status.error)
+                else:
+                    var.setter(value)
+        except KeyboardInterrupt:
+            self._interrupted(f"fmi2Set{kind}")
+        except Exception as exc:
+            self.log(f"fmi2Set{kind} failed: {exc!r}\n{traceback.format_exc()}", Fmi2Status.error)
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        """fmi2GetReal; outputs that need the model while its parameters are invalid read 0.0, with fmi2Error."""
+        return self._get("Real", _Real, vrs, float, 0.0)
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        """fmi2GetBoolean, as :meth:`get_real`."""
+        return self._get("Boolean", _Boolean, vrs, bool, False)
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        """fmi2GetInteger (these FMUs have no Integer variable)."""
+        return self._get("Integer", _Integer, vrs, int, 0)
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        """fmi2GetString (these FMUs have no String variable)."""
+        return self._get("String", _String, vrs, str, "")
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        """fmi2SetReal; a value reference that is not a settable Real is refused with fmi2Error."""
+        self._set("Real", _Real, vrs, values)
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        """fmi2SetBoolean, as :meth:`set_real`."""
+        self._set("Boolean", _Boolean, vrs, values)
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        """fmi2SetInteger, as :meth:`set_real`."""
+        self._set("Integer", _Integer, vrs, values)
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        """fmi2SetString, as :meth:`set_real`."""
+        self._set("String", _String, vrs, values)
+
+    def _report_unavailable(self) -> None:
+        if self._unavailable:
+            self.log(
+                f"{', '.join(self._unavailable)} read as 0.0: the model cannot be built from invalid parameters "
+                f"({'; '.join(self._problems)})",
+                Fmi2Status.error,
+            )
+            self._unavailable = []
+
+    def _interrupted(self, call: str) -> None:
+        """Ctrl-C reached the FMU's Python code: the call fails with fmi2Error and says why.
+
+        In a Python host, SIGINT raises KeyboardInterrupt in whatever Python
+        code runs, often the FMU's. Escaping, it would be fmi2Fatal and a
+        corrupted runtime; re-raised, it would land in the FMU's own code
+        again. The host learns of it from the status and the message (our
+        master takes Ctrl-C itself, between steps).
+        """
+        self.log(f"{call} interrupted (SIGINT): the call was not completed", Fmi2Status.error)
+
+    def _raise_status(self, status: Fmi2Status) -> None:
+        """Make ``status`` the least status of the current FMI call (see :func:`status_channel`)."""
+        channel = self._status
+        if channel is not None and status.value > channel.value and status is not Fmi2Status.discard:
+            channel.value = status.value
 
     def build_core(self) -> Any:
         """Build the core object from :attr:`params`; subclasses override."""
@@ -215,18 +406,15 @@ class MwipSlave(Fmi2Slave):
     def check_parameters(self) -> list[str]:
         """Return the problems with the current parameters (empty: valid).
 
-        The base check: every parameter is finite. Subclasses extend it.
+        The checks are :data:`mwip.core.validation.PROBLEMS` of this model,
+        the same ones the CLI runs before a run.
 
         Returns
         -------
         list of str
-            One readable line per problem, naming the parameter.
+            One readable line per problem, naming the parameter, its value and the allowed range.
         """
-        return [
-            f"parameter {name} = {value!r} is not finite"
-            for name, value in self.params.items()
-            if not math.isfinite(value)
-        ]
+        return PROBLEMS[type(self).__name__](self.params)
 
     def step(self, current_time: float, step_size: float) -> bool:
         """Advance the core object; subclasses override.
@@ -244,6 +432,15 @@ class MwipSlave(Fmi2Slave):
             False to report that the step failed.
         """
         raise NotImplementedError
+
+    def _guarded_parameter(self, name: str) -> Callable[[float], None]:
+        def guarded(value: float) -> None:
+            try:
+                self._set_parameter(name, value)
+            except Exception as exc:
+                self.log(f"setting {name} failed: {exc!r}\n{traceback.format_exc()}", Fmi2Status.error)
+
+        return guarded
 
     def _set_parameter(self, name: str, value: float) -> None:
         if self._initialized:
@@ -269,9 +466,11 @@ class MwipSlave(Fmi2Slave):
         error status; the FMU then refuses to step.
         """
         try:
-            self.core  # noqa: B018 - build it now, with the final parameters
+            self._core = None  # rebuild and check with the final parameters
+            self._problems = []
+            self.core  # noqa: B018
         except ParameterError:
-            pass  # logged; do_step refuses
+            pass  # logged (just now: the problems were cleared); do_step refuses
         except Exception as exc:
             self._problems = [f"building the model failed: {exc!r}"]
             self.log(f"{self._problems[0]}\n{traceback.format_exc()}", Fmi2Status.error)
@@ -280,14 +479,26 @@ class MwipSlave(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         """Advance one communication step (fmi2DoStep).
 
-        Any exception is logged with its traceback and reported as a failed
-        step (fmi2Discard in pythonfmu), never as a crash of the host.
+        A step size that is not finite and > 0 is refused; any exception is
+        logged with its traceback. Both are a failed step: fmi2Error through
+        the status shim (fmi2Discard with pythonfmu's own binary), never a
+        crash of the host.
         """
         if self._problems:
             self.log(f"cannot step: invalid parameters: {'; '.join(self._problems)}", Fmi2Status.error)
             return False
+        if not (math.isfinite(step_size) and step_size > 0.0 and math.isfinite(current_time)):
+            self.log(
+                f"doStep(t={current_time!r}, h={step_size!r}) refused: the communication step must be finite "
+                "and > 0, the time finite",
+                Fmi2Status.error,
+            )
+            return False
         try:
             return self.step(current_time, step_size)
+        except KeyboardInterrupt:
+            self._interrupted("doStep")
+            return False
         except Exception as exc:
             self.log(
                 f"doStep(t={current_time!r}, h={step_size!r}) failed: {exc!r}\n{traceback.format_exc()}",
@@ -338,6 +549,25 @@ class MwipSlave(Fmi2Slave):
         except Exception as exc:
             self.log(f"fmi2GetFMUstate failed: {exc!r}\n{traceback.format_exc()}", Fmi2Status.error)
             return {"invalid": repr(exc)}
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        """Serialise a state (fmi2SerializeFMUstate): JSON, exact for floats."""
+        try:
+            return json.dumps(state).encode("utf-8")
+        except Exception as exc:  # a class-level callback: no logger, so the restore reports it
+            return json.dumps({"invalid": f"cannot serialise the state: {exc!r}"}).encode("utf-8")
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
+        """Deserialise a state (fmi2DeSerializeFMUstate); bytes that are not a state restore to an error."""
+        try:
+            state = json.loads(data.decode("utf-8"))
+            if not isinstance(state, dict):
+                raise TypeError(f"a {type(state).__name__}, not an object")
+            return state
+        except Exception as exc:
+            return {"invalid": f"the bytes are not a serialised state ({exc!r})"}
 
     def _source(self) -> str:
         # The bundled package's name carries the model and the hash of the sources.

@@ -30,6 +30,8 @@ class TsmcController(ControllerSlave):
         "nominal model of Table 2, no disturbance observer."
     )
 
+    max_stable_step = 0.0656
+
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self.declare_nominal()
@@ -67,14 +69,3 @@ class TsmcController(ControllerSlave):
         """Build the controller from the current parameters and inputs."""
         gains = TsmcGains(**{name: self.params[name] for name in TsmcGains.__dataclass_fields__})
         return TsmcCore(self.nominal(), gains, start_time=self.start_time, inputs=tuple(self._inputs))
-
-    def check_parameters(self) -> list[str]:
-        """Finite parameters; positive nominal model, c, phi, Tf; non-negative F_ratio, D, Gamma."""
-        problems = super().check_parameters()
-        for name in ("c", "phi", "Tf"):
-            if not self.params[name] > 0.0:
-                problems.append(f"parameter {name} = {self.params[name]!r} must be > 0")
-        for name in ("F_ratio", "D", "Gamma"):
-            if not self.params[name] >= 0.0:
-                problems.append(f"parameter {name} = {self.params[name]!r} must be >= 0")
-        return problems

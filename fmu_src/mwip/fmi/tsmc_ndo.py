@@ -30,6 +30,8 @@ class TsmcNdoController(ControllerSlave):
         "sat (34), surface (23), cubic (32)-(33) and disturbance observer (13)-(18), nominal model of Table 2."
     )
 
+    max_stable_step = 0.0769
+
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self.declare_nominal()
@@ -69,17 +71,3 @@ class TsmcNdoController(ControllerSlave):
         p = self.params
         gains = TsmcNdoGains(**{name: p[name] for name in TsmcNdoGains.__dataclass_fields__})
         return TsmcNdoCore(self.nominal(), gains, start_time=self.start_time, inputs=tuple(self._inputs))
-
-    def check_parameters(self) -> list[str]:
-        """Finite parameters; positive nominal masses, inertias, lengths, gamma, c, phi, Tf."""
-        problems = super().check_parameters()
-        for name in ("gamma", "c", "phi", "Tf"):
-            if not self.params[name] > 0.0:
-                problems.append(f"parameter {name} = {self.params[name]!r} must be > 0")
-        for name in ("d1", "d2", "c1", "c2", "c3", "c4"):
-            if not self.params[name] >= 0.0:
-                problems.append(f"parameter {name} = {self.params[name]!r} must be >= 0")
-        p = self.params
-        if p["c1"] * p["c4"] - p["c2"] * p["c3"] == 0.0:
-            problems.append("observer gain X = [[c1, c2], [c3, c4]] is singular; eq. (15) needs it invertible")
-        return problems

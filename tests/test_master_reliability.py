@@ -1,0 +1,167 @@
+"""The master never loses a result and never mixes two runs: determinism, independence, Ctrl-C."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from mwip_cosim.master import Connection, simulate
+from mwip_cosim.scenario import CLOSED_LOOP, simulate_closed_loop
+
+pytestmark = pytest.mark.integration
+
+
+def test_the_same_inputs_give_bit_identical_results(fmus):
+    a = simulate_closed_loop(fmus, stop_time=2.0)
+    b = simulate_closed_loop(fmus, stop_time=2.0)
+    assert a.names == b.names and np.array_equal(a.data, b.data)
+
+
+def test_two_instances_of_one_fmu_in_one_master_stay_independent(fmus):
+    """Two closed loops, with different plants, in one master: each equals its own run alone."""
+    pairs = {"a": -0.05, "b": 0.1}
+    instances, connections = {}, []
+    for tag in pairs:
+        instances[f"plant_{tag}"] = fmus / "MwipPlant.fmu"
+        instances[f"ctrl_{tag}"] = fmus / "TsmcNdoController.fmu"
+        for c in CLOSED_LOOP:
+            connections.append(
+                Connection(
+                    c.source.replace("plant.", f"plant_{tag}.").replace("controller.", f"ctrl_{tag}."),
+                    c.target.replace("plant.", f"plant_{tag}.").replace("controller.", f"ctrl_{tag}."),
+                )
+            )
+    both = simulate(
+        instances,
+        connections,
+        stop_time=2.0,
+        step_size=1e-3,
+        parameters={f"plant_{t}.theta_b0": v for t, v in pairs.items()},
+    )
+    for tag, theta_b0 in pairs.items():
+        alone = simulate_closed_loop(fmus, stop_time=2.0, parameters={"plant.theta_b0": theta_b0})
+        assert np.array_equal(both[f"plant_{tag}.theta_b"], alone["plant.theta_b"]), tag
+        assert np.array_equal(both[f"ctrl_{tag}.u"], alone["controller.u"]), tag
+
+
+def test_two_masters_in_one_process_run_concurrently_and_keep_their_logs(fmus):
+    """One master in a thread, one in the main thread, interleaved: same results as alone, own messages."""
+    out = {}
+
+    def run(key, **kw):
+        out[key] = simulate_closed_loop(fmus, stop_time=2.0, **kw)
+
+    thread = threading.Thread(target=run, args=("a",), kwargs={"parameters": {"plant.tau_ex_amplitude": 1e6}})
+    thread.start()
+    run("b")
+    thread.join()
+    alone = simulate_closed_loop(fmus, stop_time=2.0)
+    assert np.array_equal(out["b"].data, alone.data)
+    assert out["a"]["plant.fallen"][-1] and not out["b"]["plant.fallen"][-1]
+    assert any("has fallen" in r.message for r in out["a"].log)
+    assert not any("has fallen" in r.message for r in out["b"].log)
+
+
+def test_ctrl_c_stops_the_run_frees_the_fmus_and_keeps_a_complete_partial_result(fmus, tmp_path):
+    """SIGINT mid-run: exit 130, every recorded row in the CSV, nothing left unpacked in the temp dir."""
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    out = tmp_path / "run.csv"
+    env = {**os.environ, "TMPDIR": str(scratch)}
+    args = [
+        sys.executable,
+        "-m",
+        "mwip_cosim.cli",
+        "simulate",
+        "--fmus",
+        str(fmus),
+        "--stop-time",
+        "30",
+        "--output",
+        str(out),
+    ]
+    p = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while time.time() < deadline:  # wait until stepping has started (the progress line)
+        line = p.stderr.readline()
+        if "%" in line:
+            break
+    time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert "interrupted at t =" in err and "partial result" in err
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert 100 < rows.shape[0] < 30001 and not np.isnan(rows).any()
+    assert np.allclose(np.diff(rows[:, 0]), 1e-3)
+    assert list(scratch.iterdir()) == [], "the FMUs' unpacked directories were not removed"
+
+
+FOREIGN_HOST = """
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path = sys.argv[1]
+md = read_model_description(path)
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="MwipPlant", instanceName="p")
+fmu.instantiate()
+fmu.setupExperiment(startTime=0.0)
+fmu.enterInitializationMode()
+fmu.exitInitializationMode()
+print("stepping", flush=True)
+caught = []
+try:
+    for k in range(10**7):
+        fmu.doStep(currentCommunicationPoint=k * 1e-4, communicationStepSize=1e-4)
+except BaseException as exc:  # fmpy raises on fmi2Error
+    caught.append(f"{type(exc).__name__}: {exc}")
+fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-4)  # still usable
+fmu.terminate()
+fmu.freeInstance()
+print("caught", caught, flush=True)
+"""
+
+
+def test_ctrl_c_in_a_foreign_python_host_is_handed_back_not_fatal(fmus):
+    """fmpy loop, SIGINT while the FMU's Python code runs: fmi2Error with the reason, never fmi2Fatal."""
+    p = subprocess.Popen(
+        [sys.executable, "-c", FOREIGN_HOST, str(fmus / "MwipPlant.fmu")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert p.stdout.readline().strip() == "stepping"
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 0, err
+    assert "Fatal" not in out + err and "fatal" not in out
+    # SIGINT lands in the host's Python code or in the FMU's: a KeyboardInterrupt, or fmi2Error.
+    assert "KeyboardInterrupt" in out or ("FMICallException" in out and "status 3" in out), out
+
+
+def test_a_keyboard_interrupt_inside_the_fmu_code_fails_the_call_with_a_message(monkeypatch):
+    """The adapter in-process: KeyboardInterrupt in the model's step is fmi2Error (False), logged, not raised."""
+    from pythonfmu.enums import Fmi2Status
+
+    from mwip.fmi.plant import MwipPlant
+
+    slave = MwipPlant(instance_name="p", resources=None)
+    slave.exit_initialization_mode()
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(slave.core, "step", interrupted)
+    assert slave.do_step(0.0, 1e-3) is False
+    assert [(m.status, m.msg) for m in slave.log_queue][-1] == (
+        Fmi2Status.error,
+        "doStep interrupted (SIGINT): the call was not completed",
+    )
