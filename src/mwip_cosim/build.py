@@ -81,6 +81,32 @@ SHIM_SOURCE = Path(__file__).resolve().parent / "shim" / "fmi2_status_shim.c"
 RUNTIME_NAME = "pythonfmu_runtime.so"
 
 
+def installed_fmu_builder() -> type:
+    """pythonfmu's ``FmuBuilder``, checked to be the installed one.
+
+    Returns
+    -------
+    type
+        The builder class.
+
+    Raises
+    ------
+    BuildError
+        If the ``pythonfmu`` of this process is a copy bundled in an FMU (it
+        has no runtime binaries to put into new FMUs).
+    """
+    import pythonfmu
+    from pythonfmu import FmuBuilder
+
+    binaries = Path(pythonfmu.__file__).parent / "resources" / "binaries"
+    if not binaries.is_dir():
+        raise BuildError(
+            f"the pythonfmu of this process ({Path(pythonfmu.__file__).parent}) is a copy bundled in an FMU, "
+            "without the runtime binaries: build the FMUs before loading any FMU, or in another process"
+        )
+    return FmuBuilder
+
+
 def compile_shim(out: Path, quiet: bool = False) -> Path | None:
     """Compile :data:`SHIM_SOURCE` into ``out``, or return None (with a warning) without a C compiler.
 
@@ -297,8 +323,7 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
         If a model is unknown, pythonfmu fails, or fmpy's validator finds a
         problem.
     """
-    from pythonfmu import FmuBuilder
-
+    FmuBuilder = installed_fmu_builder()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     specs = [s for s in FMUS if models is None or s.model in models]

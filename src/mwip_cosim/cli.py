@@ -394,6 +394,49 @@ def cmd_fmi_cross_check(fmus: str, out: str) -> int:
     return 0
 
 
+def cmd_bench(fmus: str, out: str, repeats: int, stop_time: float, step: float, verify: list[str], quiet: bool) -> int:
+    """``mwip-cosim bench``: every master on the same FMUs (see :func:`mwip_cosim.bench.run_bench`).
+
+    Parameters
+    ----------
+    fmus : str
+        FMU directory.
+    out : str
+        Output directory.
+    repeats : int
+        Runs per measurement.
+    stop_time : float
+        Horizon [s].
+    step : float
+        Communication step [s].
+    verify : list of str
+        Verification profiles to time.
+    quiet : bool
+        No progress output.
+
+    Returns
+    -------
+    int
+        Exit code (0: measured; the goals are reported, not enforced).
+    """
+    from .bench import bench_markdown, run_bench
+
+    if repeats < 1:
+        raise argparse.ArgumentTypeError(f"--repeats {repeats}: need at least 1")
+    report = run_bench(
+        fmus,
+        out,
+        repeats=repeats,
+        stop_time=stop_time,
+        step=step,
+        verify_profiles=tuple(verify),
+        progress=None if quiet else (lambda line: print(line, file=sys.stderr, flush=True)),
+    )
+    print(bench_markdown(report))
+    print(f"wrote {Path(out) / 'bench.md'}, bench.json, bench.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``mwip-cosim``.
 
@@ -476,6 +519,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default="reports/fmi-cross-check", help="root of the tree (default reports/fmi-cross-check)"
     )
     p.set_defaults(execute=cmd_fmi_cross_check)
+
+    p = sub.add_parser("bench", help="cost per step of our master, the FMI-call floor, fmpy's SSP master, libcosim")
+    p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
+    p.add_argument("--out", default="reports/perf", help="output directory (default reports/perf)")
+    p.add_argument("--repeats", type=int, default=3, help="runs per measurement; medians are reported (default 3)")
+    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="horizon [s] (default 30)")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
+    p.add_argument("--verify", action="append", default=[], choices=["ci", "thorough"], help="also time verify")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(execute=cmd_bench)
 
     p = sub.add_parser("paper", help="the paper's study: 3 controllers, Figs. 2-6, metrics, studies into reports/paper")
     p.add_argument("--out", default="reports/paper", help="output directory (default reports/paper)")

@@ -47,6 +47,9 @@ _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 # ...so a message may reach any master's callback: every callback routes it by the FMI instance
 # name, which is unique among the live instances of the process (see _Instance).
 _ROUTES: dict[str, tuple[list, str]] = {}
+# fmi2Get/SetReal, fmi2GetBoolean (component, value references, count, values) and fmi2DoStep.
+_ARRAY_CALL = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+_STEP_CALL = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
 _ROUTES_LOCK = threading.Lock()
 
 
@@ -269,6 +272,13 @@ class _Instance:
         self.set_real = f["fmi2SetReal"]
         self.get_boolean = f["fmi2GetBoolean"]
         self.do_step = f["fmi2DoStep"]
+        # The same functions with plain address arguments, for the stepping loop: an int converts
+        # to a pointer at no cost, so the FMU reads and writes the result rows directly.
+        dll = self.fmu.dll
+        self.raw_get_real = _ARRAY_CALL(ctypes.cast(dll.fmi2GetReal, ctypes.c_void_p).value)
+        self.raw_set_real = _ARRAY_CALL(ctypes.cast(dll.fmi2SetReal, ctypes.c_void_p).value)
+        self.raw_get_boolean = _ARRAY_CALL(ctypes.cast(dll.fmi2GetBoolean, ctypes.c_void_p).value)
+        self.raw_do_step = _STEP_CALL(ctypes.cast(dll.fmi2DoStep, ctypes.c_void_p).value)
         outputs = [v for v in self.md.modelVariables if v.causality == "output"]
         self.real_outputs = [v for v in outputs if v.type == "Real"]
         self.bool_outputs = [v for v in outputs if v.type == "Boolean"]
@@ -481,63 +491,99 @@ def _run(
     progress: Callable[[float], None] | None,
     log: list[LogRecord],
 ) -> CosimResult:
-    # Column layout: time, then every Real output, then every Boolean output, per instance.
-    names, units, slices = ["time"], [""], {}
-    col = 1
+    # Result columns: time, then per instance its Real outputs and its Boolean outputs.
+    names, units, real_col, bool_col, layout = ["time"], [""], {}, {}, [("real", 0)]
+    col, n_bool = 1, 0
     for name, inst in instances.items():
-        n_real, n_bool = len(inst.real_outputs), len(inst.bool_outputs)
-        slices[name] = (col, col + n_real, col + n_real + n_bool)
+        real_col[name], bool_col[name] = col, n_bool
         names += [f"{name}.{v.name}" for v in inst.real_outputs + inst.bool_outputs]
-        units += [v.unit or "" for v in inst.real_outputs] + [""] * n_bool
-        col += n_real + n_bool
-    data = np.full((n_steps + 1, col), np.nan)
+        units += [v.unit or "" for v in inst.real_outputs] + [""] * len(inst.bool_outputs)
+        layout += [("real", col + i) for i in range(len(inst.real_outputs))]
+        layout += [("bool", n_bool + i) for i in range(len(inst.bool_outputs))]
+        col += len(inst.real_outputs)
+        n_bool += len(inst.bool_outputs)
+    # The FMUs write their outputs straight into these rows and read their inputs from them:
+    # no copy in Python. Booleans (fmi2Boolean is a C int) have their own array.
+    reals = np.empty((n_steps + 1, col))
+    flags = np.zeros((n_steps + 1, max(n_bool, 1)), dtype=np.intc)
+    real_row, flag_row = reals.strides[0], flags.strides[0]
+    real_base, flag_base = reals.ctypes.data, flags.ctypes.data
+    double, intc = reals.itemsize, flags.itemsize
 
     # Each input is set either before its instance is read (Gauss-Seidel, source earlier in the
     # order) or after all instances are read (Jacobi, or a source later in the order; the
     # topological order guarantees such an input feeds no feedthrough output).
     position = {name: i for i, name in enumerate(order)}
 
-    def group(name: str, early: bool) -> tuple[ctypes.Array, ctypes.Array, list[tuple[ctypes.Array, int, int]]]:
-        mine = [
-            (s, sv, dv)
+    def setter(name: str, early: bool) -> tuple | None:
+        """One fmi2SetReal of an instance's inputs, from their sources' columns of the current row."""
+        pairs = sorted(
+            (real_col[s] + [v.name for v in instances[s].real_outputs].index(sv), instances[name].variable(dv))
             for s, sv, d, dv in links
             if d == name and (algorithm == "gauss-seidel" and position[s] < position[d]) == early
-        ]
-        vr = (ctypes.c_uint * len(mine))(*[instances[name].variable(dv).valueReference for _, _, dv in mine])
-        buf = (ctypes.c_double * len(mine))()
-        copies = []
-        for j, (s, sv, _) in enumerate(mine):
-            src = instances[s]
-            copies.append((src.out_real, [v.name for v in src.real_outputs].index(sv), j))
-        return vr, buf, copies
+        )
+        if not pairs:
+            return None
+        inst = instances[name]
+        vr = (ctypes.c_uint * len(pairs))(*[v.valueReference for _, v in pairs])
+        cols = [c for c, _ in pairs]
+        if cols == list(range(cols[0], cols[0] + len(cols))):
+            return (inst.raw_set_real, inst.component, vr, len(cols), cols[0] * double, None, inst, "fmi2SetReal")
+        gather = np.empty(len(cols))  # sources not side by side in the row: gathered first
+        return (inst.raw_set_real, inst.component, vr, len(cols), (gather, cols), gather, inst, "fmi2SetReal")
 
-    early_inputs = {name: group(name, True) for name in order}
-    late_inputs = {name: group(name, False) for name in order}
+    def getters(name: str) -> list[tuple]:
+        inst = instances[name]
+        ops = []
+        if inst.real_outputs:
+            n = len(inst.real_outputs)
+            ops.append(
+                (
+                    inst.raw_get_real,
+                    inst.component,
+                    inst.out_real_vr,
+                    n,
+                    real_col[name] * double,
+                    None,
+                    inst,
+                    "fmi2GetReal",
+                )
+            )
+        if inst.bool_outputs:
+            n = len(inst.bool_outputs)
+            ops.append(
+                (
+                    inst.raw_get_boolean,
+                    inst.component,
+                    inst.out_bool_vr,
+                    n,
+                    bool_col[name] * intc,
+                    False,
+                    inst,
+                    "fmi2GetBoolean",
+                )
+            )
+        return ops
 
-    def read(inst: _Instance, row: np.ndarray, t: float) -> None:
-        a, b, c = slices[inst.name]
-        if b > a:
-            inst.check(inst.get_real(inst.component, inst.out_real_vr, b - a, inst.out_real), "fmi2GetReal", t)
-            row[a:b] = inst.out_real
-        if c > b:
-            inst.check(inst.get_boolean(inst.component, inst.out_bool_vr, c - b, inst.out_bool), "fmi2GetBoolean", t)
-            row[b:c] = inst.out_bool
+    ops = []
+    for name in order:
+        op = setter(name, True)
+        ops += ([op] if op else []) + getters(name)
+    ops += [op for op in (setter(name, False) for name in order) if op]
 
-    def write(inst: _Instance, vr: ctypes.Array, buf: ctypes.Array, copies: list, t: float) -> None:
-        for src_buf, i, j in copies:
-            buf[j] = src_buf[i]
-        inst.check(inst.set_real(inst.component, vr, len(copies), buf), "fmi2SetReal", t)
-
-    sweep = [(instances[n], early_inputs[n]) for n in order]
-    after = [(instances[n], late_inputs[n]) for n in order if late_inputs[n][2]]
-
-    def exchange(row: np.ndarray, t: float) -> None:
-        for inst, (vr, buf, copies) in sweep:
-            if copies:
-                write(inst, vr, buf, copies, t)
-            read(inst, row, t)
-        for inst, (vr, buf, copies) in after:
-            write(inst, vr, buf, copies, t)
+    def exchange(k: int, t: float) -> None:
+        row, frow = real_base + k * real_row, flag_base + k * flag_row
+        for fn, component, vr, n, offset, kind, inst, label in ops:
+            if kind is None:  # Reals in the row
+                status = fn(component, vr, n, row + offset)
+            elif kind is False:  # Booleans in the flag row
+                status = fn(component, vr, n, frow + offset)
+            else:  # gathered inputs
+                buffer, cols = offset
+                buffer[:] = reals[k, cols]
+                status = fn(component, vr, n, buffer.ctypes.data)
+            if status > 1:
+                inst.check(status, label, t)
 
     # Setup errors raise: there is no trajectory yet to keep.
     for inst in instances.values():
@@ -549,21 +595,19 @@ def _run(
         instances[inst_name].set_start_value(var, value)
     for inst in instances.values():
         inst.check(inst.fmu._functions["fmi2EnterInitializationMode"](inst.component), "fmi2EnterInitializationMode")
-    exchange(data[0], t0)
+    exchange(0, t0)
     for inst in instances.values():
         status = inst.fmu._functions["fmi2ExitInitializationMode"](inst.component)
         if status > 1:
             raise CosimError(f"{inst.name}: fmi2ExitInitializationMode returned {_STATUS[status]}{_errors(log, inst)}")
-        # An FMU may report invalid parameters only through its log (pythonfmu slaves
-        # cannot return fmi2Error here): an error-status message fails the run too.
+        # pythonfmu's own binary (an FMU without our status shim) cannot return fmi2Error here
+        # and reports invalid parameters only through its log: an error message fails the run too.
         if _errors(log, inst):
             raise CosimError(f"{inst.name}: initialization failed{_errors(log, inst)}")
-    exchange(data[0], t0)
-    data[0, 0] = t0
+    exchange(0, t0)
 
-    # Errors from here on stop the run and keep what was recorded.
-    message, completed = "", True
-    k = 0
+    # Errors from here on stop the run and keep the rows recorded whole.
+    message, completed, done = "", True, 1
     wall = time.perf_counter()
     # Ctrl-C sets a flag that the loop reads after a whole step: a KeyboardInterrupt raised inside
     # an FMU's Python code (pythonfmu runs it in our thread) would abort that FMU mid-step.
@@ -572,7 +616,7 @@ def _run(
     if threading.current_thread() is threading.main_thread():
         previous_handler = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.__setitem__(0, True))
     try:
-        steppers = [(inst, inst.do_step, inst.component) for inst in (instances[n] for n in order)]
+        steppers = [(inst, inst.raw_do_step, inst.component) for inst in (instances[n] for n in order)]
         every = max(1, n_steps // 100)
         for k in range(n_steps):
             if interrupted[0]:
@@ -584,23 +628,23 @@ def _run(
                     raise CosimError(
                         f"{inst.name}: fmi2DoStep returned {_STATUS[status]} at t = {t:.9g} s{_errors(log, inst)}"
                     )
-            t_next = t0 + (k + 1) * h
-            row = data[k + 1]
-            exchange(row, t_next)
-            row[0] = t_next
+            exchange(k + 1, t0 + (k + 1) * h)
+            done = k + 2
             if progress is not None and (k + 1) % every == 0:
                 progress((k + 1) / n_steps)
-        k = n_steps
     except CosimError as exc:
         completed, message = False, str(exc)
     except KeyboardInterrupt:
-        completed, message = False, f"interrupted at t = {t0 + k * h:.9g} s"
+        completed, message = False, f"interrupted at t = {t0 + (done - 1) * h:.9g} s"
     finally:
         if previous_handler is not None:
             signal.signal(signal.SIGINT, previous_handler)
     wall = time.perf_counter() - wall
-    rows = k + 1 if completed else _rows_done(data)
-    return CosimResult(names, units, data[:rows], completed, message, log, wall)
+    reals[:done, 0] = t0 + h * np.arange(done)
+    data = np.empty((done, len(layout)))
+    for j, (kind, i) in enumerate(layout):
+        data[:, j] = reals[:done, i] if kind == "real" else flags[:done, i] != 0
+    return CosimResult(names, units, data, completed, message, log, wall)
 
 
 def _errors(log: list[LogRecord], inst: _Instance) -> str:
@@ -612,9 +656,3 @@ def _errors(log: list[LogRecord], inst: _Instance) -> str:
     own = [line for line in lines if not line.startswith("Fatal py exception encountered")]
     lines = own or lines
     return (": " + "; ".join(dict.fromkeys(lines))) if lines else ""
-
-
-def _rows_done(data: np.ndarray) -> int:
-    """Rows fully recorded before a failure (time is written last in a row)."""
-    done = ~np.isnan(data[:, 0])
-    return int(np.argmin(done)) if not done.all() else data.shape[0]

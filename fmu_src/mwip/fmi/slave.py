@@ -341,9 +341,35 @@ class MwipSlave(Fmi2Slave):
         except Exception as exc:
             self.log(f"fmi2Set{kind} failed: {exc!r}\n{traceback.format_exc()}", Fmi2Status.error)
 
+    def _fast_tables(self) -> tuple[dict[int, Callable[[], Any]], dict[int, Callable[[Any], None]]]:
+        """Value reference to guarded getter / setter of every Real, built once (every call looks them up)."""
+        tables = self.__dict__.get("_tables")
+        if tables is None:
+            reals = [(vr, var) for vr, var in self.vars.items() if isinstance(var, _Real)]
+            tables = (
+                {vr: var.getter for vr, var in reals},
+                {vr: var.setter for vr, var in reals if var.setter is not None},
+            )
+            self._tables = tables
+        return tables
+
     def get_real(self, vrs: list[int]) -> list[float]:
-        """fmi2GetReal; outputs that need the model while its parameters are invalid read 0.0, with fmi2Error."""
-        return self._get("Real", _Real, vrs, float, 0.0)
+        """fmi2GetReal; outputs that need the model while its parameters are invalid read 0.0, with fmi2Error.
+
+        The getters are guarded (they never raise); an unknown value reference
+        takes the slow path, which reports it.
+        """
+        try:
+            getters = self._fast_tables()[0]
+            values = [getters[vr]() for vr in vrs]
+        except KeyError:
+            return self._get("Real", _Real, vrs, float, 0.0)
+        except KeyboardInterrupt:
+            self._interrupted("fmi2GetReal")
+            return [0.0] * len(vrs)
+        if self._unavailable:
+            self._report_unavailable()
+        return values
 
     def get_boolean(self, vrs: list[int]) -> list[bool]:
         """fmi2GetBoolean, as :meth:`get_real`."""
@@ -358,8 +384,20 @@ class MwipSlave(Fmi2Slave):
         return self._get("String", _String, vrs, str, "")
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        """fmi2SetReal; a value reference that is not a settable Real is refused with fmi2Error."""
-        self._set("Real", _Real, vrs, values)
+        """fmi2SetReal; a value reference that is not a settable Real is refused with fmi2Error.
+
+        The setters are guarded; on an unknown value reference or an output
+        the slow path sets everything again (setting is idempotent) and
+        reports the culprit.
+        """
+        try:
+            setters = self._fast_tables()[1]
+            for vr, value in zip(vrs, values):
+                setters[vr](value)
+        except KeyError:
+            self._set("Real", _Real, vrs, values)
+        except KeyboardInterrupt:
+            self._interrupted("fmi2SetReal")
 
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
         """fmi2SetBoolean, as :meth:`set_real`."""

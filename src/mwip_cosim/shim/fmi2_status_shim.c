@@ -105,6 +105,17 @@ static char load_error[8192] = "";
 #define DECLARE(ret, name, args) static ret(*inner_##name) args = NULL;
 FUNCTIONS(DECLARE)
 
+/* SIGINT is held back while the slave's Python code runs a long call (see WRAP_MASKED). */
+static sigset_t hold_sigint(void) {
+    sigset_t block, saved;
+    sigemptyset(&block);
+    sigaddset(&block, SIGINT);
+    pthread_sigmask(SIG_BLOCK, &block, &saved);
+    return saved;
+}
+
+static void release_sigint(const sigset_t* saved) { pthread_sigmask(SIG_SETMASK, saved, NULL); }
+
 static void load(void) {
     Dl_info info;
     char path[4096];
@@ -156,16 +167,13 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     }
     Instance* inst = calloc(1, sizeof *inst);
     if (!inst) return NULL;
-    sigset_t block, saved;
-    sigemptyset(&block);
-    sigaddset(&block, SIGINT);
-    pthread_sigmask(SIG_BLOCK, &block, &saved);
+    sigset_t saved = hold_sigint();
     pthread_mutex_lock(&construct_lock);
     mwip_pending_status = &inst->status;
     inst->inner = inner_fmi2Instantiate(name, type, guid, resources, callbacks, visible, loggingOn);
     mwip_pending_status = NULL;
     pthread_mutex_unlock(&construct_lock);
-    pthread_sigmask(SIG_SETMASK, &saved, NULL);
+    release_sigint(&saved);
     if (!inst->inner) {
         free(inst);
         return NULL;
@@ -202,13 +210,10 @@ static fmi2Status merge(Instance* inst, fmi2Status status) {
     EXPORT fmi2Status name params {                                \
         Instance* inst = c;                                        \
         if (!inst) return fmi2Error;                               \
-        sigset_t block, saved;                                     \
-        sigemptyset(&block);                                       \
-        sigaddset(&block, SIGINT);                                 \
-        pthread_sigmask(SIG_BLOCK, &block, &saved);                \
+        sigset_t saved = hold_sigint();                            \
         inst->status = fmi2OK;                                     \
         fmi2Status status = inner_##name args;                     \
-        pthread_sigmask(SIG_SETMASK, &saved, NULL);                \
+        release_sigint(&saved);                                    \
         return merge(inst, status);                                \
     }
 
@@ -263,16 +268,13 @@ WRAP(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String* 
 EXPORT fmi2Status fmi2Reset(fmi2Component c) {
     Instance* inst = c;
     if (!inst) return fmi2Error;
-    sigset_t block, saved;
-    sigemptyset(&block);
-    sigaddset(&block, SIGINT);
-    pthread_sigmask(SIG_BLOCK, &block, &saved);
+    sigset_t saved = hold_sigint();
     pthread_mutex_lock(&construct_lock);
     inst->status = fmi2OK;
     mwip_pending_status = &inst->status;
     fmi2Status status = inner_fmi2Reset(inst->inner);
     mwip_pending_status = NULL;
     pthread_mutex_unlock(&construct_lock);
-    pthread_sigmask(SIG_SETMASK, &saved, NULL);
+    release_sigint(&saved);
     return merge(inst, status);
 }
