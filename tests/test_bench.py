@@ -19,6 +19,7 @@ def test_bench_measures_every_master_and_writes_its_report(fmus, tmp_path):
         "raw ctypes loop, trivial FMUs",
         "fmpy simulate_ssp",
         "libcosim",
+        "libcosim, worker threads",
         "in-process loop, no FMI",
     }
     assert all(r["median_s"] > 0 for r in report["results"].values())

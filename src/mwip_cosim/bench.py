@@ -9,7 +9,8 @@ Not a timed test: it measures and reports. On the same FMU files it times
 3. the same raw loop on *trivial* FMUs (same interface, ``do_step`` does nothing): the FMI-call floor
    of pythonfmu's runtime itself;
 4. fmpy's ``simulate_ssp`` on the package of :func:`~.ssp.export_ssp`;
-5. libcosim (:func:`~.libcosim.simulate_libcosim`);
+5. libcosim (:func:`~.libcosim.simulate_libcosim`), in the calling thread (how we run it) and with
+   its default worker threads;
 6. the in-process loop of the same math, without FMI (:func:`~.inprocess.simulate_inprocess`);
 
 then the scaling of our master against the horizon, the number of plant/controller pairs in one
@@ -30,6 +31,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+# The installed pythonfmu, imported before any FMU runs here: a pythonfmu FMU puts its bundled copy
+# (without the builder's binaries) on sys.path, and the first import wins (build_trivial_fmus needs it).
+import pythonfmu  # noqa: F401, E402
+
 from .master import Connection, _Instance, simulate
 from .scenario import CLOSED_LOOP, closed_loop_fmus
 
@@ -38,6 +43,7 @@ GOALS = (
     ("mwip-cosim", "raw ctypes loop, same FMUs", 1.25),
     ("mwip-cosim", "fmpy simulate_ssp", 1 / 3),
     ("mwip-cosim", "libcosim", 1 / 10),
+    ("mwip-cosim", "libcosim, worker threads", 1 / 10),
 )
 
 _TRIVIAL = '''"""A trivial FMU for mwip-cosim bench: the interface of {model}, no computation."""
@@ -264,6 +270,12 @@ def run_bench(
             "libcosim",
             lambda: simulate_libcosim(closed_loop_fmus(fmus_dir), CLOSED_LOOP, stop_time, step)["wall_time"],
         )
+        record(
+            "libcosim, worker threads",
+            lambda: simulate_libcosim(closed_loop_fmus(fmus_dir), CLOSED_LOOP, stop_time, step, worker_threads=True)[
+                "wall_time"
+            ],
+        )
         record("in-process loop, no FMI", lambda: _timed(lambda: simulate_inprocess(step, stop_time)))
 
     scaling: dict[str, list] = {"horizon": [], "pairs": [], "step": []}
@@ -375,6 +387,28 @@ def bench_markdown(report: dict) -> str:
     lines.append(
         f"| the scenario in about {w['goal_s']:g} s | {w['measured_s']:.2f} s | {'yes' if w['met'] else 'no'} |"
     )
+    fmus_cost = res["raw ctypes loop, same FMUs"]["us_per_step"]
+    trivial = res["raw ctypes loop, trivial FMUs"]["us_per_step"]
+    math_cost = res["in-process loop, no FMI"]["us_per_step"]
+    ours = res["mwip-cosim"]["us_per_step"]
+    lines += [
+        "",
+        "Why a goal is or is not met:",
+        "",
+        f"- Our master costs {ours - fmus_cost:.1f} µs per step over the raw loop on the same FMUs "
+        f"({fmus_cost:.1f} µs): the FMUs are almost all of it.",
+        f"- The FMUs' cost is the math ({math_cost:.1f} µs per step in plain Python, measured by the in-process "
+        f"loop) plus pythonfmu's FMI bridge ({trivial:.1f} µs for the 7 calls of a step on trivial FMUs, about "
+        f"{trivial / 7:.1f} µs per call), plus the adapters. No master can go below their sum with these FMUs: "
+        f"{(math_cost + trivial) * n * 1e-6:.2f} s for the scenario, so about 1 s is out of reach for Python FMUs.",
+        f"- Against fmpy's `simulate_ssp` ({res['fmpy simulate_ssp']['us_per_step']:.1f} µs): the ratio of two "
+        "masters that run the same FMUs is at most (their overhead + FMUs) / (our overhead + FMUs); the FMUs' share "
+        "bounds it.",
+        f"- libcosim in the calling thread ({res['libcosim']['us_per_step']:.1f} µs) runs its loop in C++ and sits on "
+        f"the same floor as ours; with its default worker threads it costs "
+        f"{res['libcosim, worker threads']['us_per_step']:.1f} µs, the thread hand-off. We run it in the calling "
+        "thread because in a worker thread an FMU error aborts the process (see the README).",
+    ]
     for key, label in (("horizon", "stop_time_s"), ("pairs", "pairs"), ("step", "step_s")):
         lines += ["", f"Scaling against {key}:", "", f"| {label} | wall [s] | per step [µs] |", "|---|---|---|"]
         lines += [f"| {r[label]:g} | {r['wall_s']:.3f} | {r['us_per_step']:.1f} |" for r in report["scaling"][key]]

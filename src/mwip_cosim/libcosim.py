@@ -72,6 +72,7 @@ def simulate_libcosim(
     stop_time: float,
     step_size: float,
     parameters: Mapping[str, float] | None = None,
+    worker_threads: bool = False,
 ) -> dict[str, object]:
     """Co-simulate FMUs with libcosim's fixed-step (Jacobi) algorithm.
 
@@ -87,6 +88,9 @@ def simulate_libcosim(
         Communication step [s]; a whole number of nanoseconds.
     parameters : mapping of str to float, optional
         Real start values ``{"plant.theta_b0": -0.1}``.
+    worker_threads : bool, optional
+        Run the FMUs in libcosim's worker threads (its default), for
+        ``mwip-cosim bench``. An FMU error then aborts the process.
 
     Returns
     -------
@@ -113,11 +117,15 @@ def simulate_libcosim(
             raise CosimError(f"{name}: FMU {path} not found")
 
     with tempfile.TemporaryDirectory(prefix="mwip_libcosim_") as tmp:
-        execution = _execution(Execution, Path(tmp), fmus, list(connections), parameters or {}, stop_time, step_size)
+        execution = _execution(
+            Execution, Path(tmp), fmus, list(connections), parameters or {}, stop_time, step_size, worker_threads
+        )
         return _run(execution, VarType, Observer, n_steps, step_ns, stop_time)
 
 
-def _execution(Execution, tmp: Path, fmus, connections, parameters, stop_time: float, step_size: float):
+def _execution(
+    Execution, tmp: Path, fmus, connections, parameters, stop_time: float, step_size: float, threads: bool = False
+):
     """A libcosim execution of the FMUs from an SSD written into ``tmp``.
 
     Built from an SSD rather than with ``from_step_size``: libcosim 0.11
@@ -145,7 +153,7 @@ def _execution(Execution, tmp: Path, fmus, connections, parameters, stop_time: f
     for name, path in fmus.items():
         local[name] = tmp / "resources" / f"{name}_{Path(path).name}"
         shutil.copyfile(path, local[name])
-    ssd, ssv_files = build_ssd(local, values, tuple(connections), stop_time, step_size)
+    ssd, ssv_files = build_ssd(local, values, tuple(connections), stop_time, step_size, None if threads else 0)
     (tmp / "SystemStructure.ssd").write_bytes(ssd)
     for rel, text in ssv_files.items():
         (tmp / rel).write_bytes(text)

@@ -184,6 +184,7 @@ def build_ssd(
     connections: tuple[Connection, ...],
     stop_time: float,
     step: float,
+    worker_threads: int | None = 0,
 ) -> tuple[bytes, dict[str, bytes]]:
     """The ``SystemStructure.ssd`` text and the ``.ssv`` files it references.
 
@@ -199,6 +200,8 @@ def build_ssd(
         Default experiment end time [s].
     step : float
         Communication step [s], written as the fixed-step master's step size.
+    worker_threads : int or None, optional
+        libcosim's ``numWorkerThreads`` (0: the calling thread; None: libcosim's default).
 
     Returns
     -------
@@ -263,7 +266,10 @@ def build_ssd(
     annotations = ET.SubElement(experiment, _q(SSD_NS, "Annotations"))
     annotation = ET.SubElement(annotations, _q(SSC_NS, "Annotation"), {"type": "com.opensimulationplatform"})
     algorithm = ET.SubElement(annotation, _q(OSP_NS, "Algorithm"))
-    ET.SubElement(algorithm, _q(OSP_NS, "FixedStepAlgorithm"), {"baseStepSize": _number(step), "numWorkerThreads": "0"})
+    fixed_step = {"baseStepSize": _number(step)}
+    if worker_threads is not None:
+        fixed_step["numWorkerThreads"] = str(worker_threads)
+    ET.SubElement(algorithm, _q(OSP_NS, "FixedStepAlgorithm"), fixed_step)
     ET.indent(root)
     ssd = ET.tostring(root, encoding="utf-8", xml_declaration=True)
     return ssd, {name: _ssv(name.split("/")[-1][:-4], vals, units) for name, vals in ssv_files.items()}

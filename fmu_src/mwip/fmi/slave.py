@@ -108,6 +108,7 @@ class MwipSlave(Fmi2Slave):
         self.start_time = 0.0
         self._status = status_channel(type(self).__name__, self.resources)
         self._unavailable: list[str] = []
+        self._raw_getters: dict[str, Callable[[], Any]] = {}
 
     def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None, debug: Any = None) -> None:
         """Log through the FMI logger; a warning or an error also becomes the status of the current FMI call.
@@ -225,6 +226,7 @@ class MwipSlave(Fmi2Slave):
         depends_on : sequence of str
             Inputs it depends on at the same instant (empty: none).
         """
+        self._raw_getters[name] = getter  # the fast paths of get_real/get_boolean call it unguarded
         getter = self._guarded(name, getter)
         if unit is None:
             var = Boolean(
@@ -341,14 +343,17 @@ class MwipSlave(Fmi2Slave):
         except Exception as exc:
             self.log(f"fmi2Set{kind} failed: {exc!r}\n{traceback.format_exc()}", Fmi2Status.error)
 
-    def _fast_tables(self) -> tuple[dict[int, Callable[[], Any]], dict[int, Callable[[Any], None]]]:
-        """Value reference to guarded getter / setter of every Real, built once (every call looks them up)."""
+    def _fast_tables(self) -> tuple[dict, dict, dict]:
+        """Value reference to unguarded Real getter, guarded Real setter, unguarded Boolean getter; built once."""
         tables = self.__dict__.get("_tables")
         if tables is None:
+            raw = self._raw_getters
             reals = [(vr, var) for vr, var in self.vars.items() if isinstance(var, _Real)]
+            flags = [(vr, var) for vr, var in self.vars.items() if isinstance(var, _Boolean)]
             tables = (
-                {vr: var.getter for vr, var in reals},
+                {vr: raw.get(var.name, var.getter) for vr, var in reals},
                 {vr: var.setter for vr, var in reals if var.setter is not None},
+                {vr: raw.get(var.name, var.getter) for vr, var in flags},
             )
             self._tables = tables
         return tables
@@ -356,24 +361,34 @@ class MwipSlave(Fmi2Slave):
     def get_real(self, vrs: list[int]) -> list[float]:
         """fmi2GetReal; outputs that need the model while its parameters are invalid read 0.0, with fmi2Error.
 
-        The getters are guarded (they never raise); an unknown value reference
-        takes the slow path, which reports it.
+        The fast path calls the getters unguarded, once for the whole list;
+        if anything goes wrong (an unknown value reference, an exception, a
+        non-finite value) the slow, guarded path reads the list again and
+        reports what went wrong. The getters only read, so reading twice is
+        harmless.
         """
         try:
             getters = self._fast_tables()[0]
             values = [getters[vr]() for vr in vrs]
-        except KeyError:
-            return self._get("Real", _Real, vrs, float, 0.0)
+            if all(map(math.isfinite, values)):
+                return values
         except KeyboardInterrupt:
             self._interrupted("fmi2GetReal")
             return [0.0] * len(vrs)
-        if self._unavailable:
-            self._report_unavailable()
-        return values
+        except Exception:  # noqa: S110 - reported by the guarded path below
+            pass
+        return self._get("Real", _Real, vrs, float, 0.0)
 
     def get_boolean(self, vrs: list[int]) -> list[bool]:
         """fmi2GetBoolean, as :meth:`get_real`."""
-        return self._get("Boolean", _Boolean, vrs, bool, False)
+        try:
+            getters = self._fast_tables()[2]
+            return [bool(getters[vr]()) for vr in vrs]
+        except KeyboardInterrupt:
+            self._interrupted("fmi2GetBoolean")
+            return [False] * len(vrs)
+        except Exception:  # noqa: S110 - reported by the guarded path below
+            return self._get("Boolean", _Boolean, vrs, bool, False)
 
     def get_integer(self, vrs: list[int]) -> list[int]:
         """fmi2GetInteger (these FMUs have no Integer variable)."""
