@@ -165,3 +165,57 @@ def test_a_keyboard_interrupt_inside_the_fmu_code_fails_the_call_with_a_message(
         Fmi2Status.error,
         "doStep interrupted (SIGINT): the call was not completed",
     )
+
+
+def test_inputs_whose_sources_are_not_side_by_side_are_gathered(fmus):
+    """A wiring whose sources are not adjacent in the result row (theta_w, theta_b, omega_b into the
+    controller's omega_w, theta_b, omega_b) against a hand-written fmpy loop with the same wiring."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    wiring = {"theta_w": "omega_w", "theta_b": "theta_b", "omega_b": "omega_b"}  # plant output -> controller input
+    connections = [Connection(f"plant.{s}", f"controller.{d}") for s, d in wiring.items()]
+    connections.append(Connection("controller.u", "plant.u"))
+    ours = simulate(
+        {"plant": fmus / "MwipPlant.fmu", "controller": fmus / "TsmcNdoController.fmu"},
+        connections,
+        stop_time=0.5,
+        step_size=1e-3,
+    )
+
+    def open_(name, path):
+        md = read_model_description(str(path))
+        fmu = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=extract(str(path)),
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=f"hand-{name}",
+        )
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        return fmu, {v.name: v.valueReference for v in md.modelVariables}
+
+    plant, pv = open_("plant", fmus / "MwipPlant.fmu")
+    ctrl, cv = open_("controller", fmus / "TsmcNdoController.fmu")
+
+    def exchange():
+        x = plant.getReal([pv[s] for s in wiring])
+        ctrl.setReal([cv[d] for d in wiring.values()], x)
+        u = ctrl.getReal([cv["u"]])
+        plant.setReal([pv["u"]], u)
+        return plant.getReal([pv["theta_b"]])[0], u[0]
+
+    exchange()
+    plant.exitInitializationMode()
+    ctrl.exitInitializationMode()
+    rows = [exchange()]
+    for k in range(500):
+        plant.doStep(k * 1e-3, 1e-3)
+        ctrl.doStep(k * 1e-3, 1e-3)
+        rows.append(exchange())
+    for fmu in (plant, ctrl):
+        fmu.terminate()
+        fmu.freeInstance()
+    assert np.array_equal(ours["plant.theta_b"], [r[0] for r in rows])
+    assert np.array_equal(ours["controller.u"], [r[1] for r in rows])
