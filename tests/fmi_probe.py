@@ -12,6 +12,7 @@ from __future__ import annotations
 import ctypes
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -78,8 +79,8 @@ def main() -> int:
         else:
             raise ValueError(f"unknown call {op!r}")
     inst.free()
-    print(json.dumps(out))
-    return 0
+    print(json.dumps(out), flush=True)
+    os._exit(0)  # pythonfmu 0.7 may corrupt the heap at interpreter teardown: see mwip_cosim.cli.console
 
 
 if __name__ == "__main__":

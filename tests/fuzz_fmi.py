@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -216,8 +217,8 @@ def main() -> int:
         print_blob=True,
     )
     run_state_machine_as_test(FmiSequence, settings=config)
-    print(f"fuzzed {examples} sequences ({COUNT[0]} instances) of {MD.modelName}")
-    return 0
+    print(f"fuzzed {examples} sequences ({COUNT[0]} instances) of {MD.modelName}", flush=True)
+    os._exit(0)  # pythonfmu 0.7 may corrupt the heap at interpreter teardown: see mwip_cosim.cli.console
 
 
 if __name__ == "__main__":

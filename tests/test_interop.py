@@ -274,7 +274,15 @@ def guarded(name, globals=None, locals=None, fromlist=(), level=0):
     return real(name, globals, locals, fromlist, level)
 builtins.__import__ = guarded
 sys.argv = [sys.argv[1], *sys.argv[2:]]
-runpy.run_path(sys.argv[0], run_name="__main__")
+try:
+    runpy.run_path(sys.argv[0], run_name="__main__")
+except SystemExit as exc:
+    code = exc.code or 0
+else:
+    code = 0
+import os
+sys.stdout.flush(); sys.stderr.flush()
+os._exit(code)  # pythonfmu 0.7 may corrupt the heap at interpreter teardown
 """
 
 

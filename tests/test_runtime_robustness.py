@@ -41,7 +41,9 @@ SCRIPT = textwrap.dedent(
             fmu.terminate()
             fmu.freeInstance()
             gc.collect()
-    print("survived")
+    print("survived", flush=True)
+    import os
+    os._exit(0)  # pythonfmu 0.7 may corrupt the heap at interpreter teardown (see mwip_cosim.cli.console)
     """
 )
 

@@ -7,6 +7,7 @@ Errors are printed as one line on stderr.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -437,6 +438,79 @@ def cmd_bench(fmus: str, out: str, repeats: int, stop_time: float, step: float, 
     return 0
 
 
+def cmd_sweep(
+    fmus: str,
+    out: str,
+    samples: int,
+    workers: int,
+    scheduler: str | None,
+    seed: int,
+    stop_time: float,
+    step: float,
+    controller: str,
+    box: str,
+    quiet: bool,
+) -> int:
+    """``mwip-cosim sweep``: Monte Carlo co-simulations on dask (see :func:`mwip_cosim.sweep.sweep`).
+
+    Parameters
+    ----------
+    fmus : str
+        FMU directory.
+    out : str
+        Output directory.
+    samples : int
+        Number of samples.
+    workers : int
+        Local dask workers.
+    scheduler : str or None
+        Address of an existing scheduler.
+    seed : int
+        Seed of the sample.
+    stop_time : float
+        End time [s].
+    step : float
+        Communication step [s].
+    controller : str
+        A controller name or ``all``.
+    box : str
+        Ranges that replace the default box.
+    quiet : bool
+        No progress output.
+
+    Returns
+    -------
+    int
+        Exit code.
+    """
+    from .sweep import CONTROLLER_NAMES, parse_box, sweep
+
+    if workers < 1:
+        raise argparse.ArgumentTypeError(f"--workers {workers}: need at least 1")
+    bar = None if quiet else _Progress(f"sweep of {samples} samples")
+    table = sweep(
+        fmus,
+        out,
+        samples,
+        seed=seed,
+        controllers=CONTROLLER_NAMES if controller == "all" else (controller,),
+        stop_time=stop_time,
+        step=step,
+        workers=workers,
+        scheduler=scheduler,
+        box=parse_box(box),
+        progress=None if bar is None else (lambda done, total: bar(done / total)),
+    )
+    import pandas as pd
+
+    frame = pd.read_parquet(table)
+    print(
+        f"{len(frame)} rows in {table} ({int(frame['success'].sum())} balanced, "
+        f"{int((~frame['success'].astype(bool)).sum())} fell or failed); report {Path(out) / 'report.md'}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``mwip-cosim``.
 
@@ -530,6 +604,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(execute=cmd_bench)
 
+    p = sub.add_parser("sweep", help="Monte Carlo co-simulations over the uncertainty box, on dask")
+    p.add_argument("--samples", type=int, required=True, help="number of samples")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=2, help="workers of a local dask cluster (default 2)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS", help="use an existing dask scheduler")
+    p.add_argument("--seed", type=int, default=0, help="seed of the scrambled Sobol sequence (default 0)")
+    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default 30)")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
+    p.add_argument("--controller", default="tsmc-ndo", choices=[*sorted(CONTROLLERS), "all"], help="controller(s)")
+    p.add_argument("--box", default="", help="ranges replacing the default box, e.g. mb=150:400,theta_b0=-0.3:0.3")
+    p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
+    p.add_argument("--out", required=True, help="output directory (results.parquet, report.md)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(execute=cmd_sweep)
+
     p = sub.add_parser("paper", help="the paper's study: 3 controllers, Figs. 2-6, metrics, studies into reports/paper")
     p.add_argument("--out", default="reports/paper", help="output directory (default reports/paper)")
     p.add_argument("--fmus", default="build/fmus", help="FMU directory; built there if missing or stale")
@@ -593,5 +682,18 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def console() -> None:
+    """The console script: :func:`main`, then an exit that skips the interpreter's teardown.
+
+    Every result is written and closed by then. pythonfmu 0.7's runtime was seen to corrupt the heap,
+    now and then, while a process that had loaded its FMUs shut down ("corrupted double-linked list",
+    SIGABRT): a run that had succeeded would exit with 134.
+    """
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()
