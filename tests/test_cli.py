@@ -108,7 +108,8 @@ def test_fmpy_simulate_each_fmu_alone(fmus, tmp_path, model):
     ("args", "code", "text"),
     [
         (("--X", "1,2"), 2, "expected four numbers c1,c2,c3,c4"),
-        (("--box", "mb=5:1"), 2, "need 0 < low <= high"),
+        (("--box", "mb=5:1"), 2, "need low <= high"),
+        (("--box", "mb=-1:2"), 2, "need 0 < low <= high"),
         (("--profile", "huge"), 2, "invalid choice"),
     ],
 )

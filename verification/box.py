@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from hypothesis import strategies as st
@@ -10,6 +11,46 @@ from hypothesis import strategies as st
 from mwip.core import NOMINAL, TRUE, MwipParams
 
 BODY = ("mb", "Ib", "l")
+
+
+def parse_ranges(text: str, names: Sequence[str]) -> dict[str, tuple[float, float]]:
+    """Parse ``"mb=150:400,l=0.2:0.4"`` into ``{"mb": (150.0, 400.0), ...}``.
+
+    The one parser of ``--box`` for ``mwip-cosim verify`` and ``mwip-cosim sweep``.
+
+    Parameters
+    ----------
+    text : str
+        Comma-separated ``name=low:high`` items.
+    names : sequence of str
+        The names allowed.
+
+    Returns
+    -------
+    dict of str to tuple of float
+        Finite ``low <= high`` per name given.
+
+    Raises
+    ------
+    ValueError
+        On an unknown name or a malformed or empty range, naming the item.
+    """
+    ranges = {}
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        name, eq, span = item.partition("=")
+        low, colon, high = span.partition(":")
+        if name not in names:
+            raise ValueError(f"--box {item!r}: unknown parameter {name!r}; the box has {', '.join(names)}")
+        try:
+            lo, hi = float(low), float(high)
+        except ValueError:
+            raise ValueError(f"--box {item!r}: expected {name}=low:high with numbers") from None
+        if not (eq and colon and math.isfinite(lo) and math.isfinite(hi)):
+            raise ValueError(f"--box {item!r}: expected {name}=low:high with finite numbers")
+        if not lo <= hi:
+            raise ValueError(f"--box {item!r}: need low <= high")
+        ranges[name] = (lo, hi)
+    return ranges
 
 
 @dataclass(frozen=True)
@@ -64,17 +105,9 @@ class UncertaintyBox:
             The box.
         """
         ranges = {name: getattr(cls.default(), name) for name in BODY}
-        for item in filter(None, (p.strip() for p in text.split(","))):
-            name, _, span = item.partition("=")
-            low, _, high = span.partition(":")
-            if name not in BODY:
-                raise ValueError(f"--box {item!r}: unknown parameter {name!r}; the box has {', '.join(BODY)}")
-            try:
-                lo, hi = float(low), float(high)
-            except ValueError:
-                raise ValueError(f"--box {item!r}: expected {name}=low:high with numbers") from None
-            if not (0.0 < lo <= hi and math.isfinite(hi)):
-                raise ValueError(f"--box {item!r}: need 0 < low <= high")
+        for name, (lo, hi) in parse_ranges(text, BODY).items():
+            if not lo > 0.0:
+                raise ValueError(f"--box {name}={lo!r}:{hi!r}: need 0 < low <= high")
             ranges[name] = (lo, hi)
         return cls(**ranges)
 

@@ -75,18 +75,14 @@ def parse_box(text: str) -> dict[str, tuple[str, float, float, str]]:
     CosimError
         On an unknown name or a malformed or empty range.
     """
+    from verification.box import parse_ranges
+
     box = dict(DEFAULT_BOX)
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        name, eq, rng = item.partition("=")
-        low, colon, high = rng.partition(":")
-        if name not in box:
-            raise CosimError(f"--box {item!r}: unknown parameter {name!r}; choose from {', '.join(box)}")
-        try:
-            lo, hi = float(low), float(high)
-        except ValueError:
-            lo = hi = math.nan
-        if not (eq and colon and math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-            raise CosimError(f"--box {item!r}: expected {name}=LOW:HIGH with finite LOW <= HIGH")
+    try:
+        ranges = parse_ranges(text, list(box))
+    except ValueError as exc:
+        raise CosimError(str(exc)) from None
+    for name, (lo, hi) in ranges.items():
         ref, _, _, unit = box[name]
         box[name] = (ref, lo, hi, unit)
     return box
