@@ -92,7 +92,7 @@ def test_nominal_model_whose_a_or_d2_vanishes_is_refused():
     k = inertia(NOMINAL)
     assert nominal_model_problems(k) == []
     bad_a = Inertia(m11=k.m11, m12=math.sqrt(k.m11 * k.m22) * 1.01, m22=k.m22, Gb=k.Gb)
-    assert any("A = m11 m22 - m12^2" in p for p in nominal_model_problems(bad_a))
+    assert any("A = det M" in p and "falls to -" in p for p in nominal_model_problems(bad_a))
     bad_d2 = Inertia(m11=k.m11, m12=-2 * k.m11, m22=k.m22, Gb=k.Gb)
     assert any("D2 = m11 + m12 cos" in p for p in nominal_model_problems(bad_d2))
 

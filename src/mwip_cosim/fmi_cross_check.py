@@ -27,7 +27,6 @@ from __future__ import annotations
 import platform
 import shutil
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -66,20 +65,20 @@ def _closed_loop_signals(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return run[:, 0], states, run[:, COLUMNS.index("controller.u")]
 
 
-def _controller_core(model: str):
-    from mwip.core import LQR_GAINS, NOMINAL, PAPER_INITIAL_STATE, TSMC_GAINS, TSMC_NDO_GAINS
-    from mwip.core.components import LqrController, TsmcController, TsmcNdoController
+def _core(model: str):
+    """The FMU's core object with its default parameters, built by the FMU's own adapter (outside FMI)."""
+    import importlib
 
-    nominal = replace(NOMINAL, Db=0.0, Dw=0.0)  # as the controller FMUs build it
-    if model == "TsmcNdoController":
-        return TsmcNdoController(nominal, TSMC_NDO_GAINS, START_TIME, PAPER_INITIAL_STATE)
-    if model == "TsmcController":
-        return TsmcController(nominal, TSMC_GAINS, START_TIME, PAPER_INITIAL_STATE)
-    return LqrController(LQR_GAINS, START_TIME, PAPER_INITIAL_STATE)
+    from .build import FMUS
+
+    spec = next(s for s in FMUS if s.model == model)
+    slave = getattr(importlib.import_module(f"mwip.{spec.module}"), model)(instance_name=model, resources=None)
+    slave.setup_experiment(START_TIME, None, None)
+    return slave.build_core()
 
 
 def reference_signals(model: str, n: int) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Inputs and reference outputs of one FMU over ``n`` steps, from :mod:`mwip.core`.
+    """Inputs and reference outputs of one FMU over ``n`` steps, from the core object its adapter builds.
 
     Parameters
     ----------
@@ -94,22 +93,19 @@ def reference_signals(model: str, n: int) -> tuple[np.ndarray, dict[str, np.ndar
         ``(time, inputs, outputs)``: the ``n + 1`` communication points and
         one array per variable name.
     """
-    from mwip.core import PAPER_DISTURBANCE, PAPER_INITIAL_STATE, TRUE
-    from mwip.core.components import PlantModel
-
     t, states, torques = _closed_loop_signals(n)
     # Steps between the communication points t_k = t0 + k h, as an importer computes them:
     # t_k+1 - t_k differs from h by rounding at some k.
     h = np.diff(t)
+    core = _core(model)
     if model == "MwipPlant":
-        plant = PlantModel(TRUE, PAPER_INITIAL_STATE, PAPER_DISTURBANCE, 1e-3)
+        plant = core
         out = [plant.state]
         for k in range(n):
             plant.step(t[k], float(h[k]), float(torques[k]), 0.0)
             out.append(plant.state)
         inputs = {"u": torques, "tau_ext": np.zeros(n + 1)}
         return t, inputs, dict(zip(PLANT_OUTPUTS, np.array(out).T))
-    core = _controller_core(model)
     # An importer sets the inputs of t_k, steps, and records at t_k+1 (inputs still those of t_k).
     for i, x in enumerate(states[0]):
         core.set_input(i, float(x))

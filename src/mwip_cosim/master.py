@@ -286,9 +286,7 @@ class _Instance:
         if unsupported:
             raise CosimError(f"{name}: outputs of type other than Real/Boolean are not supported: {unsupported}")
         self.out_real_vr = (ctypes.c_uint * len(self.real_outputs))(*[v.valueReference for v in self.real_outputs])
-        self.out_real = (ctypes.c_double * len(self.real_outputs))()
         self.out_bool_vr = (ctypes.c_uint * len(self.bool_outputs))(*[v.valueReference for v in self.bool_outputs])
-        self.out_bool = (ctypes.c_int * len(self.bool_outputs))()
         self.feedthrough: dict[str, set[str]] = {}
         for unknown in self.md.outputs:
             deps = unknown.dependencies

@@ -21,6 +21,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mwip.core import NOMINAL, PAPER_DISTURBANCE, TRUE
+
 from .master import CosimError
 
 if TYPE_CHECKING:
@@ -29,9 +31,9 @@ if TYPE_CHECKING:
 #: The sampled parameters: (name, FMU variable, low, high, unit). Body parameters between 0.8x the
 #: nominal and 1.2x the true value (Table 2); tau_ex of eq. (31); theta_b(0) within +-20 deg.
 DEFAULT_BOX: dict[str, tuple[str, float, float, str]] = {
-    "mb": ("plant.mb", 0.8 * 210.6, 1.2 * 310.6, "kg"),
-    "Ib": ("plant.Ib", 0.8 * 55.0, 1.2 * 65.0, "kg.m2"),
-    "l": ("plant.l", 0.8 * 0.267, 1.2 * 0.317, "m"),
+    "mb": ("plant.mb", 0.8 * NOMINAL.mb, 1.2 * TRUE.mb, "kg"),
+    "Ib": ("plant.Ib", 0.8 * NOMINAL.Ib, 1.2 * TRUE.Ib, "kg.m2"),
+    "l": ("plant.l", 0.8 * NOMINAL.l, 1.2 * TRUE.l, "m"),
     "tau_ex_amplitude": ("plant.tau_ex_amplitude", 0.0, 150.0, "N.m"),
     "tau_ex_omega": ("plant.tau_ex_omega", 0.5, 5.0, "rad/s"),
     "theta_b0": ("plant.theta_b0", -math.radians(20.0), math.radians(20.0), "rad"),
@@ -152,7 +154,7 @@ def run_sample(
     dict
         The sample's parameters and :data:`RESULT_COLUMNS`.
     """
-    from mwip.core import NOMINAL, TRUE, TSMC_NDO_GAINS
+    from mwip.core import TSMC_NDO_GAINS
 
     from .metrics import late_max_abs
     from .scenario import simulate_closed_loop
@@ -170,7 +172,8 @@ def run_sample(
         row["max_abs_u"] = float(np.max(np.abs(u)))
         row["tv_u"] = float(np.sum(np.abs(np.diff(u))))
         plant = replace(TRUE, **{k: sample[k] for k in ("mb", "Ib", "l") if k in sample})
-        disturbance = (sample.get("tau_ex_amplitude", 100.0), sample.get("tau_ex_omega", 2.0), math.pi / 2)
+        amplitude, omega, phase = PAPER_DISTURBANCE
+        disturbance = (sample.get("tau_ex_amplitude", amplitude), sample.get("tau_ex_omega", omega), phase)
         upright = ~fallen
         columns = {name: result[name][upright] for name in result.names}
         from verification.simulation import sampled_disturbance

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 
+from .model import det_mass_matrix, mass_matrix
 from .params import Inertia, MwipParams, inertia
 
 #: The operating range of ``theta_b`` [rad]: the body is upright while ``|theta_b| < pi/2``.
@@ -105,10 +106,11 @@ def finite(p: Mapping[str, object], *names: str) -> list[str]:
 def nominal_model_problems(k_hat: Inertia) -> list[str]:
     """Problems of a nominal model on which the TSMC-NDO law cannot be built.
 
-    The law (25) divides by ``D2 = m11 + m12 cos(theta_b)`` and the
-    observer gain (15) by ``A = m11 m22 - m12^2 cos^2(theta_b)`` (eq. (17));
-    both must stay > 0 over :data:`OPERATING_RANGE`. Their minima there are
-    ``m11 + min(0, m12)`` and ``m11 m22 - m12^2`` (``cos`` runs over (0, 1]).
+    The law (25) divides by ``D2 = m11 + m12 cos(theta_b)`` (the entry
+    ``M21`` of eq. (4)) and the observer gain (15) by ``A = det M``
+    (eq. (17)); both must stay > 0 over :data:`OPERATING_RANGE`. There
+    ``cos(theta_b)`` runs over (0, 1], ``D2`` is linear in it and ``A`` falls
+    with its square, so their least values are at ``cos = 0`` or ``cos = 1``.
 
     Parameters
     ----------
@@ -120,12 +122,12 @@ def nominal_model_problems(k_hat: Inertia) -> list[str]:
     list of str
         One line per problem.
     """
+    a_min = min(det_mass_matrix(k_hat, c) for c in (0.0, 1.0))
+    d2_min = min(mass_matrix(k_hat, c)[2] for c in (0.0, 1.0))
     problems = []
-    a_min = k_hat.m11 * k_hat.m22 - k_hat.m12 * k_hat.m12
-    d2_min = k_hat.m11 + min(0.0, k_hat.m12)
     if not a_min > 0.0:
         problems.append(
-            f"nominal model: A = m11 m22 - m12^2 cos^2(theta_b) falls to {a_min!r} on |theta_b| < pi/2; "
+            f"nominal model: A = det M = m11 m22 - m12^2 cos^2(theta_b) falls to {a_min!r} on |theta_b| < pi/2; "
             "allowed (0, inf) everywhere (eq. (17))"
         )
     if not d2_min > 0.0:
@@ -136,11 +138,28 @@ def nominal_model_problems(k_hat: Inertia) -> list[str]:
     return problems
 
 
+def nominal_model(p: Mapping[str, object]) -> MwipParams:
+    """The controllers' nominal model from their parameters (friction is part of the lumped disturbance).
+
+    The one construction of it: the controller FMUs and this module's checks use it.
+
+    Parameters
+    ----------
+    p : mapping
+        Parameters by FMI name (``mw, Iw, r, mb, Ib, l, g`` of Table 2, eq. (3)).
+
+    Returns
+    -------
+    MwipParams
+        The model, with ``Db = Dw = 0``.
+    """
+    return MwipParams(**{name: float(p[name]) for name in _NOMINAL}, Db=0.0, Dw=0.0)
+
+
 def _nominal(p: Mapping[str, object]) -> list[str]:
     problems = positive(p, *_PHYSICAL) + non_negative(p, "g")
     if not problems:
-        model = MwipParams(**{name: float(p[name]) for name in _NOMINAL}, Db=0.0, Dw=0.0)
-        problems += nominal_model_problems(inertia(model))
+        problems += nominal_model_problems(inertia(nominal_model(p)))
     return problems
 
 

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pythonfmu.enums import Fmi2Status
 
 from ..core.params import NOMINAL, PAPER_INITIAL_STATE, MwipParams
+from ..core.validation import nominal_model
 from .slave import MwipSlave
 
 INPUTS = ("theta_w", "omega_w", "theta_b", "omega_b")
@@ -60,7 +61,7 @@ class ControllerSlave(MwipSlave):
         MwipParams
             The model.
         """
-        return MwipParams(**{name: self.params[name] for name in NOMINAL_DOCS}, Db=0.0, Dw=0.0)
+        return nominal_model(self.params)
 
     def declare_io(self, input_texts: Sequence[str], output_texts: Sequence[str], feedthrough: Sequence[str]) -> None:
         """Declare the four inputs and five outputs.
