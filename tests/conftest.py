@@ -111,3 +111,24 @@ def paper_reference():
     from mwip_cosim.reference import simulate_reference
 
     return simulate_reference(np.linspace(0.0, 30.0, 30001))
+
+
+# pythonfmu 0.7's runtime now and then corrupts the heap while a process that loaded its FMUs shuts
+# down (SIGABRT after every test has passed and been reported; see mwip_cosim.cli.console). The test
+# process loads FMUs, so it ends the same way as the CLI: with the session's exit status, once pytest
+# has reported everything, without the interpreter's teardown.
+_EXIT_STATUS: list[int] = []
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS.append(int(exitstatus))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    if _EXIT_STATUS and os.environ.get("MWIP_TEST_TEARDOWN") != "1":  # MWIP_TEST_TEARDOWN=1 keeps it
+        import sys
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT_STATUS[-1])
