@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -30,16 +32,58 @@ def fmus(tmp_path_factory) -> Path:
     return out
 
 
+def build_test_slave(out: Path, script: str, class_name: str) -> Path:
+    """Build a test slave of ``tests/slaves`` into ``out`` with the project's runtime."""
+    from mwip_cosim.build import build_python_fmu
+
+    src = out / "src"
+    src.mkdir()
+    shutil.copy(HERE / "slaves" / script, src)
+    return build_python_fmu(src / script, out / f"{class_name}.fmu", class_name, needsExecutionTool=False)
+
+
 @pytest.fixture(scope="session")
 def failing_plant_fmu(tmp_path_factory) -> Path:
     """A plant-shaped test FMU whose doStep fails at t = 0.5 s."""
-    from pythonfmu import FmuBuilder
+    return build_test_slave(tmp_path_factory.mktemp("failing"), "mwip_test_failing_plant.py", "FailingPlant")
 
-    out = tmp_path_factory.mktemp("failing")
-    src = out / "src"
-    src.mkdir()
-    shutil.copy(HERE / "slaves" / "mwip_test_failing_plant.py", src)
-    return Path(FmuBuilder.build_FMU(src / "mwip_test_failing_plant.py", dest=out, needsExecutionTool=False))
+
+@pytest.fixture(scope="session")
+def raising_fmu(tmp_path_factory) -> Path:
+    """A test FMU whose do_step (and, on request, exit_initialization_mode) raises a Python exception."""
+    return build_test_slave(tmp_path_factory.mktemp("raising"), "mwip_test_raising_slave.py", "RaisingSlave")
+
+
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory) -> Path:
+    """``tests/c_host/fmi_host.c`` compiled: a plain C FMI host (no Python in its process)."""
+    from mwip_cosim.build import c_compiler, fmi_headers
+
+    exe = tmp_path_factory.mktemp("c_host") / "fmi_host"
+    source = HERE / "c_host" / "fmi_host.c"
+    command = [c_compiler(), "-O2", f"-I{fmi_headers()}", "-o", str(exe), str(source), "-ldl", "-lpthread", "-lm"]
+    subprocess.run(command, check=True, capture_output=True, text=True)
+    return exe
+
+
+def unpack(fmu: Path, out: Path) -> Path:
+    """Unpack an FMU into ``out/<stem>`` (what a C host is given) and return that directory."""
+    target = out / fmu.stem
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(target)
+    return target
+
+
+@pytest.fixture(scope="session")
+def unpacked(fmus, tmp_path_factory) -> dict[str, Path]:
+    """Every project FMU unpacked once: model identifier to directory."""
+    out = tmp_path_factory.mktemp("unpacked")
+    return {fmu.stem: unpack(fmu, out) for fmu in sorted(fmus.glob("*.fmu"))}
+
+
+def c_host_env() -> dict[str, str]:
+    """The environment of a C host process: PATH only (no LD_PRELOAD, no Python variables)."""
+    return {"PATH": os.environ["PATH"]}
 
 
 class FmuHandle:
@@ -111,24 +155,3 @@ def paper_reference():
     from mwip_cosim.reference import simulate_reference
 
     return simulate_reference(np.linspace(0.0, 30.0, 30001))
-
-
-# pythonfmu 0.7's runtime now and then corrupts the heap while a process that loaded its FMUs shuts
-# down (SIGABRT after every test has passed and been reported; see mwip_cosim.cli.console). The test
-# process loads FMUs, so it ends the same way as the CLI: with the session's exit status, once pytest
-# has reported everything, without the interpreter's teardown.
-_EXIT_STATUS: list[int] = []
-
-
-def pytest_sessionfinish(session, exitstatus):
-    _EXIT_STATUS.append(int(exitstatus))
-
-
-@pytest.hookimpl(trylast=True)
-def pytest_unconfigure(config):
-    if _EXIT_STATUS and os.environ.get("MWIP_TEST_TEARDOWN") != "1":  # MWIP_TEST_TEARDOWN=1 keeps it
-        import sys
-
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(_EXIT_STATUS[-1])

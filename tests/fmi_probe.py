@@ -80,7 +80,6 @@ def main() -> int:
             raise ValueError(f"unknown call {op!r}")
     inst.free()
     print(json.dumps(out), flush=True)
-    os._exit(0)  # pythonfmu 0.7 may corrupt the heap at interpreter teardown: see mwip_cosim.cli.console
 
 
 if __name__ == "__main__":

@@ -218,7 +218,6 @@ def main() -> int:
     )
     run_state_machine_as_test(FmiSequence, settings=config)
     print(f"fuzzed {examples} sequences ({COUNT[0]} instances) of {MD.modelName}", flush=True)
-    os._exit(0)  # pythonfmu 0.7 may corrupt the heap at interpreter teardown: see mwip_cosim.cli.console
 
 
 if __name__ == "__main__":

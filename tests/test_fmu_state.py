@@ -145,9 +145,6 @@ assert plant.fmu.getReal(vr) == before
 print("\\n".join(f"{r.instance} {r.status} {r.message}" for r in log))
 plant.free()
 ctrl.free()
-import os
-sys.stdout.flush()
-os._exit(0)  # pythonfmu 0.7 may corrupt the heap at interpreter teardown
 """
 
 

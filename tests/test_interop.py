@@ -280,9 +280,7 @@ except SystemExit as exc:
     code = exc.code or 0
 else:
     code = 0
-import os
-sys.stdout.flush(); sys.stderr.flush()
-os._exit(code)  # pythonfmu 0.7 may corrupt the heap at interpreter teardown
+sys.exit(code)
 """
 
 

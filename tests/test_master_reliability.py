@@ -126,8 +126,6 @@ fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-4)  # still u
 fmu.terminate()
 fmu.freeInstance()
 print("caught", caught, flush=True)
-import os
-os._exit(0)  # pythonfmu 0.7 may corrupt the heap at interpreter teardown
 """
 
 

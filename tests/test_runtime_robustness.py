@@ -42,8 +42,6 @@ SCRIPT = textwrap.dedent(
             fmu.freeInstance()
             gc.collect()
     print("survived", flush=True)
-    import os
-    os._exit(0)  # pythonfmu 0.7 may corrupt the heap at interpreter teardown (see mwip_cosim.cli.console)
     """
 )
 

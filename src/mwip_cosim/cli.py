@@ -683,16 +683,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def console() -> None:
-    """The console script: :func:`main`, then an exit that skips the interpreter's teardown.
-
-    Every result is written and closed by then. pythonfmu 0.7's runtime was seen to corrupt the heap,
-    now and then, while a process that had loaded its FMUs shut down ("corrupted double-linked list",
-    SIGABRT): a run that had succeeded would exit with 134.
-    """
-    code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    """The console script ``mwip-cosim``: :func:`main`, its return value as the exit status."""
+    sys.exit(main())
 
 
 if __name__ == "__main__":

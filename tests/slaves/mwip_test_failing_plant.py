@@ -4,14 +4,8 @@ The master is generic; this FMU checks that it stops on a failed step, says
 which FMU failed and when, and keeps the rows recorded before.
 """
 
-import ctypes
-
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
-
-# pythonfmu 0.7 releases this module's namespace once too often per instantiation;
-# see ENTRY_SCRIPT in mwip_cosim/build.py.
-ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
 
 
 class FailingPlant(Fmi2Slave):

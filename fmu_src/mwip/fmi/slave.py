@@ -12,19 +12,16 @@ A subclass declares its variables with :meth:`MwipSlave.parameter`,
   enforce variability);
 - checks the parameters at ``exitInitializationMode`` and logs every problem
   with the error status; an FMU with invalid parameters refuses to step;
-- never lets a Python exception reach pythonfmu: every getter and every step
-  is guarded, logs the exception with its traceback and returns a fallback
-  value or a failed step.
-
-Why no exception may escape: pythonfmu 0.7 turns it into fmi2Fatal, and its
-handler releases the slave's class, instance and log queue without clearing
-the pointers, so the instance's destructor releases them a second time and
-the host process crashes later, in the garbage collector. pythonfmu gives a
-Python slave no way to return fmi2Error from ``exitInitializationMode``, so an
-invalid parameter is reported by an error-status log message there and by
-fmi2Discard from the next ``fmi2DoStep``.
+- guards every getter and every step: a failure logs the exception with
+  its traceback (naming the variable or the call) and returns a fallback
+  value or a failed step;
 - writes units, ``<UnitDefinitions>`` and output dependencies into the model
   description.
+
+The status of each FMI call is what the FMU's runtime
+(``src/mwip_cosim/runtime/fmi2_python.c``) makes of it: the highest status
+logged during the call, combined with what the method returns. A logged
+error is fmi2Error; so is an exception that escapes.
 """
 
 from __future__ import annotations
@@ -46,40 +43,6 @@ from pythonfmu.variables import String as _String
 
 from ..core.validation import PROBLEMS
 from .variables import Boolean, Real, unit_definitions
-
-
-def status_channel(model: str, resources: str | None) -> Any:
-    """The int in which this slave reports its FMI status to the FMU's binary, or None.
-
-    The binary of our FMUs (``fmi2_status_shim.c``) publishes one int per
-    instance in ``mwip_pending_status`` while pythonfmu constructs the slave,
-    and returns ``max(runtime status, int)`` from every call. pythonfmu's own
-    binary (an FMU built without a C compiler, or on Windows) has no such
-    symbol: then None, and errors stay as pythonfmu reports them.
-
-    Parameters
-    ----------
-    model : str
-        Model identifier (the binary is ``<model>.so``).
-    resources : str or None
-        The FMU's resources directory.
-
-    Returns
-    -------
-    ctypes.c_int or None
-        The channel.
-    """
-    if not resources or os.name != "posix":
-        return None
-    import ctypes
-
-    binary = os.path.join(os.path.dirname(os.path.normpath(resources)), "binaries", "linux64", f"{model}.so")
-    try:
-        library = ctypes.CDLL(binary, mode=os.RTLD_NOLOAD | os.RTLD_NOW)
-        address = ctypes.c_void_p.in_dll(library, "mwip_pending_status").value
-    except (OSError, ValueError):
-        return None
-    return ctypes.c_int.from_address(address) if address else None
 
 
 class ParameterError(ValueError):
@@ -106,26 +69,8 @@ class MwipSlave(Fmi2Slave):
         self._initialized = False
         self._problems: list[str] = []
         self.start_time = 0.0
-        self._status = status_channel(type(self).__name__, self.resources)
         self._unavailable: list[str] = []
         self._raw_getters: dict[str, Callable[[], Any]] = {}
-
-    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None, debug: Any = None) -> None:
-        """Log through the FMI logger; a warning or an error also becomes the status of the current FMI call.
-
-        Parameters
-        ----------
-        msg : str
-            The message.
-        status : pythonfmu.enums.Fmi2Status, optional
-            Its status.
-        category : str, optional
-            Log category (default from the status).
-        debug : object, optional
-            Ignored (pythonfmu's deprecated argument).
-        """
-        super().log(msg, status, category)
-        self._raise_status(status)
 
     # -- declaration helpers -------------------------------------------------
 
@@ -303,8 +248,8 @@ class MwipSlave(Fmi2Slave):
 
         return guarded
 
-    # pythonfmu's accessors raise on an unknown value reference, a wrong type or a variable with
-    # no setter (an output): that would be fmi2Fatal and a corrupted host. These never raise.
+    # pythonfmu's accessors raise a bare TypeError/KeyError on an unknown value reference, a wrong
+    # type or a variable with no setter (an output). These log what the host got wrong instead.
 
     def _get(self, kind: str, cls: type, vrs: list[int], convert: Callable[[Any], Any], default: Any) -> list[Any]:
         self._unavailable = []
@@ -439,18 +384,12 @@ class MwipSlave(Fmi2Slave):
         """Ctrl-C reached the FMU's Python code: the call fails with fmi2Error and says why.
 
         In a Python host, SIGINT raises KeyboardInterrupt in whatever Python
-        code runs, often the FMU's. Escaping, it would be fmi2Fatal and a
-        corrupted runtime; re-raised, it would land in the FMU's own code
-        again. The host learns of it from the status and the message (our
-        master takes Ctrl-C itself, between steps).
+        code runs, often the FMU's (the runtime holds SIGINT back only during
+        the long calls). Re-raised, it would land in the FMU's own code again.
+        The host learns of it from the status and the message (our master
+        takes Ctrl-C itself, between steps).
         """
         self.log(f"{call} interrupted (SIGINT): the call was not completed", Fmi2Status.error)
-
-    def _raise_status(self, status: Fmi2Status) -> None:
-        """Make ``status`` the least status of the current FMI call (see :func:`status_channel`)."""
-        channel = self._status
-        if channel is not None and status.value > channel.value and status is not Fmi2Status.discard:
-            channel.value = status.value
 
     def build_core(self) -> Any:
         """Build the core object from :attr:`params`; subclasses override."""
@@ -533,8 +472,7 @@ class MwipSlave(Fmi2Slave):
         """Advance one communication step (fmi2DoStep).
 
         A step size that is not finite and > 0 is refused; any exception is
-        logged with its traceback. Both are a failed step: fmi2Error through
-        the status shim (fmi2Discard with pythonfmu's own binary), never a
+        logged with its traceback. Both are a failed step: fmi2Error, never a
         crash of the host.
         """
         if self._problems:

@@ -1,0 +1,40 @@
+"""A test FMU (plain pythonfmu, none of our adapters' guards) whose methods raise Python exceptions.
+
+``do_step`` raises from ``raise_time`` on; ``exit_initialization_mode`` raises when
+``raise_at_init`` is set to 1. The runtime must turn each exception into fmi2Error with
+the traceback in the log, and keep the instance usable (fmi2Reset, fmi2FreeInstance).
+"""
+
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+
+
+class RaisingSlave(Fmi2Slave):
+    """Outputs ``u`` = 0 and ``theta_w`` ... = 0; ``do_step`` raises ZeroDivisionError from ``raise_time``."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u = 0.0
+        self.raise_time = 0.002
+        self.raise_at_init = 0.0
+        self.theta_w = self.omega_w = self.theta_b = self.omega_b = 0.0
+        self.register_variable(Real("u", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous))
+        for name in ("raise_time", "raise_at_init"):
+            self.register_variable(Real(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
+        for name in ("theta_w", "omega_w", "theta_b", "omega_b"):
+            self.register_variable(
+                Real(
+                    name,
+                    causality=Fmi2Causality.output,
+                    variability=Fmi2Variability.continuous,
+                    initial=Fmi2Initial.exact,
+                )
+            )
+
+    def exit_initialization_mode(self):
+        if self.raise_at_init:
+            raise RuntimeError("planted exception in exit_initialization_mode")
+
+    def do_step(self, current_time, step_size):
+        if current_time + 0.5 * step_size >= self.raise_time:
+            return 1 / 0  # planted: a ZeroDivisionError escapes to the runtime
+        return True
