@@ -7,7 +7,6 @@ Errors are printed as one line on stderr.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path

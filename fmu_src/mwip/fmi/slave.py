@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
