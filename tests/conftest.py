@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import subprocess
 import zipfile
 from pathlib import Path
 
@@ -56,14 +55,10 @@ def raising_fmu(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def c_host(tmp_path_factory) -> Path:
-    """``tests/c_host/fmi_host.c`` compiled: a plain C FMI host (no Python in its process)."""
-    from mwip_cosim.build import c_compiler, fmi_headers
+    """``src/mwip_cosim/c_host/fmi_host.c`` compiled: a plain C FMI host (no Python in its process)."""
+    from mwip_cosim.build import compile_c_host
 
-    exe = tmp_path_factory.mktemp("c_host") / "fmi_host"
-    source = HERE / "c_host" / "fmi_host.c"
-    command = [c_compiler(), "-O2", f"-I{fmi_headers()}", "-o", str(exe), str(source), "-ldl", "-lpthread", "-lm"]
-    subprocess.run(command, check=True, capture_output=True, text=True)
-    return exe
+    return compile_c_host(tmp_path_factory.mktemp("c_host") / "fmi_host")
 
 
 def unpack(fmu: Path, out: Path) -> Path:

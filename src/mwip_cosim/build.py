@@ -178,6 +178,37 @@ def compile_runtime(out: Path) -> Path:
     return target
 
 
+#: A plain C FMI host (no Python in its process), for the tests and ``mwip-cosim bench``.
+C_HOST_SOURCE = Path(__file__).resolve().parent / "c_host" / "fmi_host.c"
+
+
+def compile_c_host(exe: Path) -> Path:
+    """Compile :data:`C_HOST_SOURCE` into the executable ``exe``.
+
+    Parameters
+    ----------
+    exe : pathlib.Path
+        The executable to write.
+
+    Returns
+    -------
+    pathlib.Path
+        ``exe``.
+
+    Raises
+    ------
+    BuildError
+        Without a C compiler, or if it fails.
+    """
+    command = [c_compiler(), "-O2", f"-I{fmi_headers()}", "-o", str(exe), str(C_HOST_SOURCE), "-ldl", "-lpthread", "-lm"]
+    try:
+        subprocess.run(command, check=True, capture_output=True, text=True)
+    except (OSError, subprocess.CalledProcessError) as exc:
+        detail = (getattr(exc, "stderr", "") or str(exc)).strip().splitlines()
+        raise BuildError(f"compiling the C host failed: {detail[-1] if detail else exc}") from exc
+    return exe
+
+
 def build_libpython() -> str:
     """The shared libpython of the build interpreter: what a host without Python loads (or "").
 

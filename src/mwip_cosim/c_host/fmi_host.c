@@ -3,7 +3,7 @@
  *
  * It drives unpacked FMUs (directories holding modelDescription.xml, binaries/ and resources/) the
  * way a C or C++ co-simulation tool does: dlopen the binary (RTLD_LOCAL), resolve the fmi2 functions,
- * instantiate, and call. The tests compile it and run it in a subprocess.
+ * instantiate, and call. The tests and `mwip-cosim bench` compile it (mwip_cosim.build.compile_c_host) and run it in a subprocess.
  *
  *   fmi_host loop PLANT CONTROLLER STOP STEP [inst.var=value ...]
  *       The closed loop, Gauss-Seidel, in mwip-cosim's exchange order (read the plant, set the
