@@ -200,7 +200,17 @@ def compile_c_host(exe: Path) -> Path:
     BuildError
         Without a C compiler, or if it fails.
     """
-    command = [c_compiler(), "-O2", f"-I{fmi_headers()}", "-o", str(exe), str(C_HOST_SOURCE), "-ldl", "-lpthread", "-lm"]
+    command = [
+        c_compiler(),
+        "-O2",
+        f"-I{fmi_headers()}",
+        "-o",
+        str(exe),
+        str(C_HOST_SOURCE),
+        "-ldl",
+        "-lpthread",
+        "-lm",
+    ]
     try:
         subprocess.run(command, check=True, capture_output=True, text=True)
     except (OSError, subprocess.CalledProcessError) as exc:
