@@ -1,43 +1,142 @@
-"""The plant FMU in a non-Python host (a small C program), with libpython preloaded as the README says."""
+"""The FMUs in a plain C host (``src/mwip_cosim/c_host/fmi_host.c``): no Python in the process, no LD_PRELOAD.
+
+The C host dlopens each FMU's binary RTLD_LOCAL, as C and C++ co-simulation tools do; the
+project's runtime then loads libpython itself and starts the interpreter.
+"""
 
 from __future__ import annotations
 
-import os
 import re
 import shutil
 import subprocess
-import sysconfig
-import zipfile
-from pathlib import Path
 
 import pytest
+from conftest import c_host_env, unpack
 
-pytestmark = [pytest.mark.integration, pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")]
-HERE = Path(__file__).resolve().parent
+pytestmark = pytest.mark.integration
 
 
-def test_c_host_runs_the_plant_with_libpython_preloaded(fmus, tmp_path):
-    exe = tmp_path / "host"
-    subprocess.run(["gcc", "-o", str(exe), str(HERE / "c_host" / "host.c"), "-ldl"], check=True)
-    with zipfile.ZipFile(fmus / "MwipPlant.fmu") as zf:
-        zf.extractall(tmp_path / "plant")
-    md = (tmp_path / "plant" / "modelDescription.xml").read_text()
-    guid = re.search(r'guid="([^"]+)"', md).group(1)
-    vr = re.search(r'name="theta_b" valueReference="(\d+)"', md).group(1)
-    args = [
-        str(exe),
-        str(tmp_path / "plant" / "binaries" / "linux64" / "MwipPlant.so"),
-        guid,
-        (tmp_path / "plant" / "resources").as_uri(),
-        vr,
+def run(c_host, *args: object, env: dict[str, str] | None = None, timeout: float = 300) -> str:
+    """Run the C host; it must exit 0 (a signal or a failed load fails the test). Returns stdout."""
+    p = subprocess.run(
+        [str(c_host), *map(str, args)], capture_output=True, text=True, env=env or c_host_env(), timeout=timeout
+    )
+    assert p.returncode == 0, f"exit {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    return p.stdout
+
+
+def loop_values(out: str) -> list[dict[str, float]]:
+    """The ``loop N: key=value ...`` lines of the host's output."""
+    return [
+        {k: float(v) for k, v in re.findall(r"(\w+)=(\S+)", line)}
+        for line in out.splitlines()
+        if line.startswith("loop ")
     ]
-    without = subprocess.run(args, capture_output=True, text=True, env={"PATH": os.environ["PATH"]})
-    assert without.returncode != 0 and "undefined symbol" in without.stdout
-    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
-    if not libpython.exists():
-        pytest.skip(f"this Python has no shared libpython ({libpython})")
-    env = {"PATH": os.environ["PATH"], "LD_PRELOAD": str(libpython)}
-    p = subprocess.run(args, capture_output=True, text=True, env=env, timeout=120)
-    assert p.returncode == 0, p.stdout + p.stderr
-    assert "the body has fallen" in p.stdout  # u = 0: the logger reached the C host
-    assert "theta_b(1 s) = -1.570796327" in p.stdout
+
+
+def test_the_paper_loop_in_a_c_host_matches_our_master(c_host, unpacked, paper_cosim):
+    from mwip_cosim.metrics import late_max_abs
+
+    out = run(c_host, "loop", unpacked["MwipPlant"], unpacked["TsmcNdoController"], 30, 1e-3)
+    (c,) = loop_values(out)
+    assert c["failed"] == 0, out
+    ours = late_max_abs(paper_cosim["time"], paper_cosim["plant.theta_b"])
+    # Same FMU files, same exchange order (Gauss-Seidel, plant first): the same floating-point
+    # operations, so the same numbers; 1e-12 relative leaves room for nothing but the last bit.
+    assert c["late_max_abs_theta_b"] == pytest.approx(ours, rel=1e-12, abs=0)
+    assert c["theta_b_end"] == pytest.approx(paper_cosim["plant.theta_b"][-1], rel=1e-12, abs=0)
+    assert 5e-4 < ours < 7e-4  # the paper's precision (6.1e-4 rad), so that this is not 0 == 0
+
+
+@pytest.mark.parametrize("controller", ["tsmc-ndo", "tsmc", "lqr"])
+def test_every_controller_runs_in_a_c_host(c_host, unpacked, fmus, controller):
+    from mwip_cosim.scenario import CONTROLLERS, simulate_closed_loop
+
+    out = run(c_host, "loop", unpacked["MwipPlant"], unpacked[CONTROLLERS[controller][:-4]], 1.0, 1e-3)
+    (c,) = loop_values(out)
+    assert c["failed"] == 0 and "status" not in out, out
+    result = simulate_closed_loop(fmus, controller, stop_time=1.0, step=1e-3)
+    assert c["theta_b_end"] == pytest.approx(result["plant.theta_b"][-1], rel=1e-12, abs=0)
+    assert abs(c["theta_b_end"]) < abs(result["plant.theta_b"][0])  # the controller acted
+
+
+def test_two_loops_in_two_threads_of_a_c_host_are_independent(c_host, unpacked):
+    single = loop_values(run(c_host, "loop", unpacked["MwipPlant"], unpacked["TsmcNdoController"], 2.0, 1e-3))
+    both = loop_values(run(c_host, "threads", unpacked["MwipPlant"], unpacked["TsmcNdoController"], 2.0, 1e-3))
+    assert len(both) == 2
+    for c in both:
+        assert c == single[0]
+
+
+@pytest.mark.parametrize("logging", [0, 1])
+def test_an_invalid_parameter_is_fmi2error_with_its_message_logging_on_or_off(c_host, unpacked, logging):
+    out = run(c_host, "init", unpacked["MwipPlant"], logging, "mw=-1")
+    assert "fmi2ExitInitializationMode returned 3" in out, out
+    assert "parameter mw = -1.0 is out of range" in out, out
+    assert "fmi2DoStep returned 3" in out and "cannot step: invalid parameters" in out, out
+    assert out.rstrip().endswith("freed")
+
+
+def test_a_valid_initialization_logs_nothing_with_logging_off(c_host, unpacked):
+    out = run(c_host, "init", unpacked["MwipPlant"], 0)
+    assert "fmi2ExitInitializationMode returned 0" in out and "fmi2DoStep returned 0" in out
+    assert "[instance" not in out  # no message at all: only warnings and errors pass with logging off
+
+
+def test_a_python_exception_is_fmi2error_with_its_traceback_and_the_instance_survives(c_host, raising_fmu, tmp_path):
+    out = run(c_host, "step", unpack(raising_fmu, tmp_path), 4)
+    statuses = [int(s) for s in re.findall(r"^fmi2DoStep returned (\d)", out, re.M)]
+    assert statuses == [0, 0, 3, 3], out  # do_step raises from t = 2 ms on
+    assert "do_step raised a Python exception" in out and "ZeroDivisionError: division by zero" in out
+    assert "Traceback (most recent call last)" in out and "mwip_test_raising_slave.py" in out
+    assert "fmi2Reset returned 0" in out and "fmi2DoStep after reset returned 0" in out
+    assert out.rstrip().endswith("freed")
+
+
+def test_an_exception_at_initialization_is_fmi2error(c_host, raising_fmu, tmp_path):
+    out = run(c_host, "init", unpack(raising_fmu, tmp_path), 0, "raise_at_init=1")
+    assert "fmi2ExitInitializationMode returned 3" in out
+    assert "RuntimeError: planted exception in exit_initialization_mode" in out
+    assert out.rstrip().endswith("freed")
+
+
+def test_a_thousand_instantiate_free_cycles(c_host, unpacked):
+    out = run(c_host, "cycles", unpacked["MwipPlant"], 1000)
+    assert "cycles: 1000 of 1000, 0 failed steps" in out, out
+
+
+def test_the_binary_is_unloaded_and_loaded_again(c_host, unpacked):
+    out = run(c_host, "reload", unpacked["TsmcNdoController"], 20)
+    assert "reload: 20 of 20, 0 failed steps" in out, out
+
+
+def test_a_wrong_guid_or_resource_location_is_refused_with_a_message(c_host, unpacked, tmp_path):
+    plant = tmp_path / "plant"
+    shutil.copytree(unpacked["MwipPlant"], plant)
+    md = plant / "modelDescription.xml"
+    md.write_text(re.sub(r'guid="[^"]+"', 'guid="{not-this-fmu}"', md.read_text(), count=1))
+    p = subprocess.run([str(c_host), "init", str(plant), "0"], capture_output=True, text=True, env=c_host_env(), timeout=60)
+    assert p.returncode == 2 and "GUID {not-this-fmu} does not match" in p.stdout, p.stdout
+    shutil.rmtree(plant / "resources")
+    p = subprocess.run([str(c_host), "init", str(plant), "0"], capture_output=True, text=True, env=c_host_env(), timeout=60)
+    assert p.returncode == 2 and "runtime.txt" in p.stdout and "resource location" in p.stdout, p.stdout
+
+
+def test_a_libpython_that_cannot_be_loaded_is_named_in_the_message(c_host, unpacked, tmp_path):
+    plant = tmp_path / "plant"
+    shutil.copytree(unpacked["MwipPlant"], plant)
+    env = {**c_host_env(), "MWIP_LIBPYTHON": str(tmp_path / "libpython-missing.so")}
+    # MWIP_LIBPYTHON comes first; when it does not load, the recorded library is used, and the
+    # run is the same.
+    out = run(c_host, "init", plant, 0, env=env)
+    assert "fmi2DoStep returned 0" in out
+    runtime = plant / "resources" / "runtime.txt"
+    runtime.write_text(re.sub(r"libpython=.*", f"libpython={tmp_path / 'recorded-missing.so'}", runtime.read_text()))
+    env["LD_LIBRARY_PATH"] = str(tmp_path)  # nothing there: only the system's search list remains
+    p = subprocess.run([str(c_host), "init", str(plant), "0"], capture_output=True, text=True, env=env, timeout=60)
+    if p.returncode == 0:
+        # The search list found a libpython of the system (here Debian's): the FMU ran all the same.
+        assert "fmi2DoStep returned 0" in p.stdout
+    else:
+        assert p.returncode == 2, p.stdout + p.stderr
+        assert "MWIP_LIBPYTHON" in p.stdout and "libpython-missing.so" in p.stdout, p.stdout

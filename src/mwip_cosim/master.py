@@ -40,25 +40,19 @@ import numpy as np
 from .atomic import atomic_write
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
-# pythonfmu 0.7's runtime may call the logger of an instance other than the one logging;
-# its callbacks must outlive every instance, so they are never released.
-_KEEPALIVE: list[object] = []
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-# ...so a message may reach any master's callback: every callback routes it by the FMI instance
-# name, which is unique among the live instances of the process (see _Instance).
-_ROUTES: dict[str, tuple[list, str]] = {}
 # fmi2Get/SetReal, fmi2GetBoolean (component, value references, count, values) and fmi2DoStep.
 _ARRAY_CALL = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
 _STEP_CALL = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
-_ROUTES_LOCK = threading.Lock()
 
 
-def _route(env, instance_name, status, category, message) -> None:  # noqa: ARG001 - FMI signature
-    with _ROUTES_LOCK:
-        target = _ROUTES.get(_text(instance_name))
-    if target is not None:
-        log, name = target
+def _log_into(log: list[LogRecord], name: str) -> Callable:
+    """The FMI logger of one instance: its messages go to that instance's log, under its name."""
+
+    def logger(env, instance_name, status, category, message) -> None:  # noqa: ARG001 - FMI signature
         log.append(LogRecord(name, status, _text(category), _text(message)))
+
+    return logger
 
 
 class CosimError(RuntimeError):
@@ -229,16 +223,8 @@ class _Instance:
         self.unzipdir = extract(str(path)) if unzipdir is None else str(unzipdir)
         self.variables = {v.name: v for v in self.md.modelVariables}
 
-        with _ROUTES_LOCK:
-            # Two masters in one process may both have a "plant": the FMI name is made unique.
-            self.fmi_name, n = name, 1
-            while self.fmi_name in _ROUTES:
-                n += 1
-                self.fmi_name = f"{name}~{n}"
-            _ROUTES[self.fmi_name] = (log, name)
-
-        self._logger = fmi2CallbackLoggerTYPE(_route)
-        _KEEPALIVE.append(self._logger)
+        # The callbacks live as long as this object: the runtime calls them until fmi2FreeInstance.
+        self._logger = fmi2CallbackLoggerTYPE(_log_into(log, name))
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = self._logger
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -250,18 +236,15 @@ class _Instance:
         except Exception:  # the proxy only formats printf-style messages; ours are plain
             pass
         self._callbacks = callbacks
-        _KEEPALIVE.append(callbacks)
         self.fmu = FMU2Slave(
             guid=self.md.guid,
             unzipDirectory=self.unzipdir,
             modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=self.fmi_name,
+            instanceName=name,
         )
         try:
             self.fmu.instantiate(callbacks=callbacks, loggingOn=logging_on)
         except Exception as exc:
-            with _ROUTES_LOCK:
-                _ROUTES.pop(self.fmi_name, None)
             if self.owns_unzipdir:
                 shutil.rmtree(self.unzipdir, ignore_errors=True)
             raise CosimError(f"{name}: {path.name} cannot be instantiated ({exc}){_errors(log, self)}") from None
@@ -338,8 +321,6 @@ class _Instance:
                 self.fmu.freeInstance()
             except Exception:
                 pass
-            with _ROUTES_LOCK:
-                _ROUTES.pop(self.fmi_name, None)
             if self.owns_unzipdir:
                 # Safe once freed: the slave's modules are imported and cached at instantiation.
                 shutil.rmtree(self.unzipdir, ignore_errors=True)
@@ -598,8 +579,8 @@ def _run(
         status = inst.fmu._functions["fmi2ExitInitializationMode"](inst.component)
         if status > 1:
             raise CosimError(f"{inst.name}: fmi2ExitInitializationMode returned {_STATUS[status]}{_errors(log, inst)}")
-        # pythonfmu's own binary (an FMU without our status shim) cannot return fmi2Error here
-        # and reports invalid parameters only through its log: an error message fails the run too.
+        # An FMU whose runtime cannot return fmi2Error here (pythonfmu's own) reports invalid
+        # parameters only through its log: an error message fails the run too.
         if _errors(log, inst):
             raise CosimError(f"{inst.name}: initialization failed{_errors(log, inst)}")
     exchange(0, t0)
@@ -650,7 +631,4 @@ def _errors(log: list[LogRecord], inst: _Instance) -> str:
     lines = [
         r.message.strip().splitlines()[0] for r in log if r.instance == inst.name and r.status > 1 and r.message.strip()
     ]
-    # pythonfmu adds a generic fatal line after an exception; the FMU's own messages say more.
-    own = [line for line in lines if not line.startswith("Fatal py exception encountered")]
-    lines = own or lines
     return (": " + "; ".join(dict.fromkeys(lines))) if lines else ""

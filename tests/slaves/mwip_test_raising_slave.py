@@ -3,7 +3,14 @@
 ``do_step`` raises from ``raise_time`` on; ``exit_initialization_mode`` raises when
 ``raise_at_init`` is set to 1. The runtime must turn each exception into fmi2Error with
 the traceback in the log, and keep the instance usable (fmi2Reset, fmi2FreeInstance).
+
+With ``interrupt_in_step`` = 1, ``do_step`` sends SIGINT to its own process, computes for
+a while and sets ``theta_w`` = 1: where SIGINT is held back during doStep, as the runtime
+does, the step completes and the KeyboardInterrupt arrives in the host after the call.
 """
+
+import os
+import signal
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 
@@ -16,9 +23,10 @@ class RaisingSlave(Fmi2Slave):
         self.u = 0.0
         self.raise_time = 0.002
         self.raise_at_init = 0.0
+        self.interrupt_in_step = 0.0
         self.theta_w = self.omega_w = self.theta_b = self.omega_b = 0.0
         self.register_variable(Real("u", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous))
-        for name in ("raise_time", "raise_at_init"):
+        for name in ("raise_time", "raise_at_init", "interrupt_in_step"):
             self.register_variable(Real(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
         for name in ("theta_w", "omega_w", "theta_b", "omega_b"):
             self.register_variable(
@@ -35,6 +43,11 @@ class RaisingSlave(Fmi2Slave):
             raise RuntimeError("planted exception in exit_initialization_mode")
 
     def do_step(self, current_time, step_size):
+        if self.interrupt_in_step:
+            os.kill(os.getpid(), signal.SIGINT)
+            sum(i * i for i in range(200_000))  # Python code runs on: a KeyboardInterrupt would land here
+            self.theta_w = 1.0
+            return True
         if current_time + 0.5 * step_size >= self.raise_time:
             return 1 / 0  # planted: a ZeroDivisionError escapes to the runtime
         return True

@@ -15,9 +15,10 @@
  * - Speed. Bound methods are looked up once, at instantiation; arguments are built directly (no
  *   format strings); a call takes the GIL with the thread's own thread state (python_abi.c).
  * - Signals. SIGINT is held back during the long calls (initialization, doStep, FMU state,
- *   instantiate/reset/free): in a Python host, Python's handler would otherwise raise
- *   KeyboardInterrupt inside the slave, mid-step. Held back, it arrives when the call returns, in the
- *   host's own code. Get/Set calls are short and not masked (a mask costs two system calls).
+ *   instantiate/reset/free; see hold_sigint in python_abi.h): in a Python host, Python's handler
+ *   would otherwise raise KeyboardInterrupt inside the slave, mid-step. Held back, it arrives when
+ *   the call returns, in the host's own code. Get/Set calls are short and not held (holding costs
+ *   two system calls).
  *
  * The FMU's resources/runtime.txt names the slave (module=, class=), the FMU's GUID (guid=) and the
  * build interpreter's libpython (libpython=), which a host without Python loads (python_abi.c).
@@ -484,13 +485,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free_instance(in);
         return NULL;
     }
-    SignalMask mask;
-    hold_sigint(&mask);
+    hold_sigint();
     PyGILState_STATE gil = python_enter();
     int failed = construct_slave(in);
     if (!failed) drain(in);
     python_leave(gil);
-    release_sigint(&mask);
+    release_sigint();
     if (failed) {
         free_instance(in);
         return NULL;
@@ -503,13 +503,12 @@ void fmi2FreeInstance(fmi2Component c) {
     if (!in) return;
     /* After the host's interpreter has been finalized its objects are gone: nothing to release. */
     if (py.Py_IsInitialized()) {
-        SignalMask mask;
-        hold_sigint(&mask);
+        hold_sigint();
         PyGILState_STATE gil = python_enter();
         drain(in);
         release_slave(in);
         python_leave(gil);
-        release_sigint(&mask);
+        release_sigint();
     }
     free_instance(in);
 }
@@ -548,8 +547,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     BEGIN_CALL("fmi2SetupExperiment")
-    SignalMask mask;
-    hold_sigint(&mask);
+    hold_sigint();
     PyGILState_STATE gil = python_enter();
     PyObject* args = py.PyTuple_New(3);
     fmi2Status status = fmi2Error;
@@ -568,20 +566,19 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     }
     status = worst(status, drain(in));
     python_leave(gil);
-    release_sigint(&mask);
+    release_sigint();
     in->last_successful_time = startTime;
     return status;
 }
 
-/* A method without arguments, masked (initialization, terminate). */
+/* A method without arguments, SIGINT held back (initialization, terminate). */
 static fmi2Status call_plain(fmi2Component c, enum Method m, const char* call) {
     BEGIN_CALL(call)
-    SignalMask mask;
-    hold_sigint(&mask);
+    hold_sigint();
     PyGILState_STATE gil = python_enter();
     fmi2Status status = invoke(in, m, NULL, NULL, NULL, 0);
     python_leave(gil);
-    release_sigint(&mask);
+    release_sigint();
     return status;
 }
 
@@ -602,15 +599,14 @@ fmi2Status fmi2Reset(fmi2Component c) {
         runtime_log(in, fmi2Error, "fmi2Reset: the Python interpreter has been finalized");
         return fmi2Error;
     }
-    SignalMask mask;
-    hold_sigint(&mask);
+    hold_sigint();
     PyGILState_STATE gil = python_enter();
     if (in->slave) drain(in);
     release_slave(in);
     int failed = construct_slave(in);
     fmi2Status status = failed ? fmi2Error : drain(in);
     python_leave(gil);
-    release_sigint(&mask);
+    release_sigint();
     in->last_successful_time = 0.0;
     in->terminated = 0;
     return status;
@@ -753,8 +749,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
         runtime_log(in, fmi2Error, "fmi2GetFMUstate: *FMUstate is neither NULL nor a state of this FMU");
         return fmi2Error;
     }
-    SignalMask mask;
-    hold_sigint(&mask);
+    hold_sigint();
     PyGILState_STATE gil = python_enter();
     PyObject* state = NULL;
     fmi2Status status = invoke(in, M_GET_FMU_STATE, NULL, NULL, &state, 0);
@@ -775,7 +770,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
         status = worst(status, fmi2Error);
     }
     python_leave(gil);
-    release_sigint(&mask);
+    release_sigint();
     return status;
 }
 
@@ -783,13 +778,12 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     BEGIN_CALL("fmi2SetFMUstate")
     StateBox* box = state_box(in, FMUstate, "fmi2SetFMUstate");
     if (!box) return fmi2Error;
-    SignalMask mask;
-    hold_sigint(&mask);
+    hold_sigint();
     PyGILState_STATE gil = python_enter();
     py.Py_IncRef(box->state);
     fmi2Status status = invoke(in, M_SET_FMU_STATE, box->state, NULL, NULL, 0);
     python_leave(gil);
-    release_sigint(&mask);
+    release_sigint();
     return status;
 }
 
@@ -830,13 +824,12 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
     BEGIN_CALL("fmi2SerializedFMUstateSize")
     StateBox* box = state_box(in, FMUstate, "fmi2SerializedFMUstateSize");
     if (!box || !size) return fmi2Error;
-    SignalMask mask;
-    hold_sigint(&mask);
+    hold_sigint();
     PyGILState_STATE gil = python_enter();
     fmi2Status status = state_bytes(in, box);
     if (status < fmi2Error) *size = (size_t)py.PyBytes_Size(box->bytes);
     python_leave(gil);
-    release_sigint(&mask);
+    release_sigint();
     return status;
 }
 
@@ -844,8 +837,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
     BEGIN_CALL("fmi2SerializeFMUstate")
     StateBox* box = state_box(in, FMUstate, "fmi2SerializeFMUstate");
     if (!box || !serializedState) return fmi2Error;
-    SignalMask mask;
-    hold_sigint(&mask);
+    hold_sigint();
     PyGILState_STATE gil = python_enter();
     fmi2Status status = state_bytes(in, box);
     if (status < fmi2Error) {
@@ -859,7 +851,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
         }
     }
     python_leave(gil);
-    release_sigint(&mask);
+    release_sigint();
     return status;
 }
 
@@ -867,8 +859,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
                                    fmi2FMUstate* FMUstate) {
     BEGIN_CALL("fmi2DeSerializeFMUstate")
     if (!FMUstate || (!serializedState && size)) return fmi2Error;
-    SignalMask mask;
-    hold_sigint(&mask);
+    hold_sigint();
     PyGILState_STATE gil = python_enter();
     PyObject* bytes = py.PyBytes_FromStringAndSize(serializedState, (py_ssize_t)size);
     PyObject* state = NULL;
@@ -888,7 +879,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         status = worst(status, fmi2Error);
     }
     python_leave(gil);
-    release_sigint(&mask);
+    release_sigint();
     return status;
 }
 
@@ -898,14 +889,13 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
     BEGIN_CALL("fmi2DoStep")
-    SignalMask mask;
-    hold_sigint(&mask);
+    hold_sigint();
     PyGILState_STATE gil = python_enter();
     PyObject* t = py.PyFloat_FromDouble(currentCommunicationPoint);
     PyObject* h = py.PyFloat_FromDouble(communicationStepSize);
     fmi2Status status = (t && h) ? invoke(in, M_DO_STEP, t, h, NULL, 1) : report_exception(in, "fmi2DoStep");
     python_leave(gil);
-    release_sigint(&mask);
+    release_sigint();
     if (status <= fmi2Warning) {
         in->last_successful_time = currentCommunicationPoint + communicationStepSize;
     } else {

@@ -22,10 +22,20 @@
 
 #ifdef _WIN32
 #include <windows.h>
+/* PSAPI_VERSION 2: psapi.h declares K32EnumProcessModules, which kernel32.dll exports (no psapi.dll). */
+#ifndef PSAPI_VERSION
+#define PSAPI_VERSION 2
+#endif
+#include <psapi.h>
+#ifdef _MSC_VER
 #define THREAD_LOCAL __declspec(thread)
+#else
+#define THREAD_LOCAL __thread /* MinGW (gcc, clang, zig cc): __declspec(thread) is MSVC's spelling */
+#endif
 #else
 #include <dlfcn.h>
 #include <pthread.h>
+#include <signal.h>
 #define THREAD_LOCAL __thread
 #endif
 
@@ -194,15 +204,41 @@ PyGILState_STATE python_enter(void) {
 void python_leave(PyGILState_STATE state) { py.PyGILState_Release(state); }
 
 #ifndef _WIN32
-void hold_sigint(SignalMask* mask) {
-    sigset_t block;
-    sigemptyset(&block);
-    sigaddset(&block, SIGINT);
-    pthread_sigmask(SIG_BLOCK, &block, &mask->saved);
+static pthread_mutex_t sigint_lock = PTHREAD_MUTEX_INITIALIZER;
+static int sigint_depth;
+static struct sigaction sigint_saved;
+static volatile sig_atomic_t sigint_pending;
+
+static void record_sigint(int signum) {
+    (void)signum;
+    sigint_pending = 1;
 }
 
-void release_sigint(const SignalMask* mask) { pthread_sigmask(SIG_SETMASK, &mask->saved, NULL); }
+void hold_sigint(void) {
+    pthread_mutex_lock(&sigint_lock);
+    if (sigint_depth++ == 0) {
+        struct sigaction recorder;
+        memset(&recorder, 0, sizeof recorder);
+        recorder.sa_handler = record_sigint;
+        sigemptyset(&recorder.sa_mask);
+        recorder.sa_flags = SA_RESTART;
+        sigaction(SIGINT, &recorder, &sigint_saved);
+    }
+    pthread_mutex_unlock(&sigint_lock);
+}
+
+void release_sigint(void) {
+    int deliver = 0;
+    pthread_mutex_lock(&sigint_lock);
+    if (--sigint_depth == 0) {
+        sigaction(SIGINT, &sigint_saved, NULL);
+        deliver = sigint_pending;
+        sigint_pending = 0;
+    }
+    pthread_mutex_unlock(&sigint_lock);
+    if (deliver) raise(SIGINT); /* now the host's handler: Python's raises KeyboardInterrupt in the host */
+}
 #else
-void hold_sigint(SignalMask* mask) { (void)mask; }
-void release_sigint(const SignalMask* mask) { (void)mask; }
+void hold_sigint(void) {}
+void release_sigint(void) {}
 #endif

@@ -96,18 +96,14 @@ PyGILState_STATE python_enter(void);
 /* Release what python_enter() took; the thread keeps its thread state for the next call. */
 void python_leave(PyGILState_STATE state);
 
-/* SIGINT held back for the duration of a long call (no-op on Windows): see fmi2_python.c. */
-#ifndef _WIN32
-#include <signal.h>
-typedef struct {
-    sigset_t saved;
-} SignalMask;
-#else
-typedef struct {
-    int unused;
-} SignalMask;
-#endif
-void hold_sigint(SignalMask* mask);
-void release_sigint(const SignalMask* mask);
+/*
+ * SIGINT held back for the duration of a long call (no-op on Windows): while any thread is inside
+ * one, the process's SIGINT action is a recorder; the last call to leave restores the host's action
+ * and, if SIGINT came meanwhile, raises it again in the leaving thread. A signal mask would not
+ * do: a process-directed signal goes to any thread that does not block it (a Python host has
+ * others, e.g. numpy's OpenBLAS workers), and Python's handler would then interrupt the slave.
+ */
+void hold_sigint(void);
+void release_sigint(void);
 
 #endif

@@ -1,0 +1,69 @@
+"""The project's runtime in a Python host (fmpy): exceptions, statuses and signals."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+pytestmark = pytest.mark.integration
+
+
+def test_a_python_exception_in_fmpy_is_fmi2error_with_its_traceback(raising_fmu, open_fmu, capsys):
+    from fmpy.fmi1 import FMICallException
+
+    fmu = open_fmu(raising_fmu)
+    fmu.start()
+    fmu.step(0.0, 1e-3)
+    fmu.step(1e-3, 1e-3)
+    status = fmu.fmu._functions["fmi2DoStep"](fmu.fmu.component, 2e-3, 1e-3, 1)
+    assert status == 3  # fmi2Error, not fmi2Fatal: the instance is still usable
+    with pytest.raises(FMICallException):
+        fmu.step(3e-3, 1e-3)
+    out = capsys.readouterr().out  # fmpy's default logger prints what the FMU logs
+    assert "do_step raised a Python exception" in out and "ZeroDivisionError" in out, out
+    assert "Traceback (most recent call last)" in out
+    assert fmu.fmu._functions["fmi2Reset"](fmu.fmu.component) == 0
+    fmu.start()
+    fmu.step(0.0, 1e-3)  # after fmi2Reset the slave is new
+
+
+SIGINT_HOST = textwrap.dedent(
+    """
+    import sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    path = sys.argv[1]
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="RaisingSlave", instanceName="s")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setReal([vr["interrupt_in_step"]], [1.0])
+    fmu.exitInitializationMode()
+    where = "nowhere"
+    try:
+        status = fmu._functions["fmi2DoStep"](fmu.component, 0.0, 1e-3, 1)
+        where = f"no KeyboardInterrupt, status {status}"
+    except KeyboardInterrupt:
+        where = "host"
+    print("interrupt:", where, "theta_w:", fmu.getReal([vr["theta_w"]])[0], flush=True)
+    fmu.terminate()
+    fmu.freeInstance()
+    """
+)
+
+
+def test_sigint_is_held_back_during_dostep_and_arrives_in_the_host(raising_fmu):
+    """Ctrl-C during fmi2DoStep: the step completes, the KeyboardInterrupt is the host's, after the call."""
+    p = subprocess.run(
+        [sys.executable, "-c", SIGINT_HOST, str(raising_fmu)], capture_output=True, text=True, timeout=120
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    # Unmasked, the KeyboardInterrupt would be raised inside do_step: fmi2Error, theta_w still 0.
+    assert "interrupt: host theta_w: 1.0" in p.stdout, p.stdout + p.stderr
+    assert "KeyboardInterrupt" not in p.stderr
