@@ -115,10 +115,14 @@ def test_a_wrong_guid_or_resource_location_is_refused_with_a_message(c_host, unp
     shutil.copytree(unpacked["MwipPlant"], plant)
     md = plant / "modelDescription.xml"
     md.write_text(re.sub(r'guid="[^"]+"', 'guid="{not-this-fmu}"', md.read_text(), count=1))
-    p = subprocess.run([str(c_host), "init", str(plant), "0"], capture_output=True, text=True, env=c_host_env(), timeout=60)
+    p = subprocess.run(
+        [str(c_host), "init", str(plant), "0"], capture_output=True, text=True, env=c_host_env(), timeout=60
+    )
     assert p.returncode == 2 and "GUID {not-this-fmu} does not match" in p.stdout, p.stdout
     shutil.rmtree(plant / "resources")
-    p = subprocess.run([str(c_host), "init", str(plant), "0"], capture_output=True, text=True, env=c_host_env(), timeout=60)
+    p = subprocess.run(
+        [str(c_host), "init", str(plant), "0"], capture_output=True, text=True, env=c_host_env(), timeout=60
+    )
     assert p.returncode == 2 and "runtime.txt" in p.stdout and "resource location" in p.stdout, p.stdout
 
 
