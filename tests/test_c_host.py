@@ -90,6 +90,8 @@ def test_a_python_exception_is_fmi2error_with_its_traceback_and_the_instance_sur
     assert "do_step raised a Python exception" in out and "ZeroDivisionError: division by zero" in out
     assert "Traceback (most recent call last)" in out and "mwip_test_raising_slave.py" in out
     assert "fmi2Reset returned 0" in out and "fmi2DoStep after reset returned 0" in out
+    # The C host formats each message as printf does: a '%' of the text arrives as it was.
+    assert "initialized: 100% of 3 parameters (%d, %s are not formats here)" in out
     assert out.rstrip().endswith("freed")
 
 

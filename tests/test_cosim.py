@@ -99,7 +99,7 @@ def test_failed_step_stops_with_a_clear_message_and_keeps_rows(fmus, failing_pla
         output=out,
     )
     assert not result.completed
-    assert "plant: fmi2DoStep returned Discard at t = 0.5 s: planted failure" in result.message
+    assert "plant: fmi2DoStep returned Error at t = 0.5 s: planted failure" in result.message
     rows = np.loadtxt(out, delimiter=",", skiprows=1)
     assert rows.shape[0] == 51 and rows[-1, 0] == pytest.approx(0.5)
     assert not np.isnan(rows).any()

@@ -67,3 +67,28 @@ def test_sigint_is_held_back_during_dostep_and_arrives_in_the_host(raising_fmu):
     # Unmasked, the KeyboardInterrupt would be raised inside do_step: fmi2Error, theta_w still 0.
     assert "interrupt: host theta_w: 1.0" in p.stdout, p.stdout + p.stderr
     assert "KeyboardInterrupt" not in p.stderr
+
+
+def test_our_master_reads_a_percent_sign_as_it_was_logged(raising_fmu):
+    from mwip_cosim.master import simulate
+
+    result = simulate({"plant": raising_fmu}, [], stop_time=1e-3, step_size=1e-3)
+    assert [r.message for r in result.log if r.status == 1] == [
+        "initialized: 100% of 3 parameters (%d, %s are not formats here)"
+    ]
+
+
+def test_libcosim_worker_threads_run_the_fmus_as_its_calling_thread_does(fmus):
+    """libcosim calls the FMUs from its own C++ worker threads: each gets a thread state once, results agree."""
+    pytest.importorskip("libcosimpy")
+    import numpy as np
+
+    from mwip_cosim.libcosim import simulate_libcosim
+    from mwip_cosim.scenario import CLOSED_LOOP, closed_loop_fmus
+
+    runs = [
+        simulate_libcosim(closed_loop_fmus(fmus), CLOSED_LOOP, 1.0, 1e-3, worker_threads=threads)
+        for threads in (False, True)
+    ]
+    assert np.array_equal(runs[0]["plant.theta_b"], runs[1]["plant.theta_b"])
+    assert abs(runs[1]["plant.theta_b"][-1]) < abs(runs[1]["plant.theta_b"][0])

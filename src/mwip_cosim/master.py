@@ -47,10 +47,14 @@ _STEP_CALL = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ct
 
 
 def _log_into(log: list[LogRecord], name: str) -> Callable:
-    """The FMI logger of one instance: its messages go to that instance's log, under its name."""
+    """The FMI logger of one instance: its messages go to that instance's log, under its name.
+
+    The message is a printf format; ctypes cannot reach variadic arguments, so it is read as a
+    format without arguments: ``%%`` is ``%`` (our runtime sends every ``%`` so).
+    """
 
     def logger(env, instance_name, status, category, message) -> None:  # noqa: ARG001 - FMI signature
-        log.append(LogRecord(name, status, _text(category), _text(message)))
+        log.append(LogRecord(name, status, _text(category), _text(message).replace("%%", "%")))
 
     return logger
 
@@ -229,12 +233,8 @@ class _Instance:
         callbacks.logger = self._logger
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(ctypes.byref(callbacks))
-        except Exception:  # the proxy only formats printf-style messages; ours are plain
-            pass
+        # No fmpy.logging.addLoggerProxy: it keeps one logger for the whole process (the last one
+        # given), so every instance's messages would reach the last instance's log.
         self._callbacks = callbacks
         self.fmu = FMU2Slave(
             guid=self.md.guid,

@@ -13,6 +13,7 @@ import os
 import signal
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
 
 
 class RaisingSlave(Fmi2Slave):
@@ -39,6 +40,8 @@ class RaisingSlave(Fmi2Slave):
             )
 
     def exit_initialization_mode(self):
+        # A message with '%' in it: a printf-formatting host must show it as it is.
+        self.log("initialized: 100% of 3 parameters (%d, %s are not formats here)", Fmi2Status.warning)
         if self.raise_at_init:
             raise RuntimeError("planted exception in exit_initialization_mode")
 
