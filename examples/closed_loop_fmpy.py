@@ -1,9 +1,9 @@
 """The paper's closed loop from the two FMU files, with nothing but fmpy: a minimal Gauss-Seidel master.
 
 It needs no part of this project: no ``mwip``, no ``mwip_cosim``, no
-pythonfmu. Each FMU carries its own Python code and pythonfmu's runtime; the
-host only needs a Python interpreter (here, the one running fmpy). CI runs it
-in a fresh venv that holds fmpy alone::
+pythonfmu. Each FMU carries its own Python code and the project's FMI runtime;
+in a Python host it runs in the host's interpreter (here, the one running
+fmpy). CI runs it in a fresh venv that holds fmpy alone::
 
     python -m venv /tmp/fmpy-only && /tmp/fmpy-only/bin/pip install fmpy
     /tmp/fmpy-only/bin/python examples/closed_loop_fmpy.py --fmus build/fmus

@@ -192,8 +192,8 @@ def write_cross_check(fmus_dir: str | Path, out: str | Path, models: Sequence[st
         atomic_write(
             d / "ReadMe.md",
             lambda f, m=model, names=list(outputs): f.write(
-                f"# {m}\n\nExported by mwip-cosim {__version__} (pythonfmu 0.7, Python FMU: needs the Python "
-                "interpreter of the host, see the project README).\n\n"
+                f"# {m}\n\nExported by mwip-cosim {__version__} (a Python FMU: in a host without "
+                "Python its runtime loads a CPython shared library, see the project README).\n\n"
                 f"Inputs `{m}_in.csv` come from the paper's closed loop (Ri et al. 2014, Section 4), one row per "
                 f"communication point, held over each step of {STEP_SIZE:g} s. The reference `{m}_ref.csv` "
                 f"({', '.join(names)}) is computed by the project's core with the call sequence: set the inputs "

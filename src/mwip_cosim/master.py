@@ -589,7 +589,7 @@ def _run(
     message, completed, done = "", True, 1
     wall = time.perf_counter()
     # Ctrl-C sets a flag that the loop reads after a whole step: a KeyboardInterrupt raised inside
-    # an FMU's Python code (pythonfmu runs it in our thread) would abort that FMU mid-step.
+    # an FMU's Python code (it runs in our thread) during a get/set call would fail that call.
     interrupted = [False]
     previous_handler = None
     if threading.current_thread() is threading.main_thread():
