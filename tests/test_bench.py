@@ -3,12 +3,35 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
-from mwip_cosim.bench import GOALS, run_bench
+from mwip_cosim.bench import (
+    C_HOST_CALLS,
+    GOALS,
+    RUNTIMES,
+    STOCK_EXIT_ABORTS,
+    build_stock_fmus,
+    build_trivial_fmus,
+    c_host_bench,
+    run_bench,
+    run_c_host,
+)
+from mwip_cosim.scenario import closed_loop_fmus
 
 pytestmark = pytest.mark.integration
+
+
+def _check_c_host(section: dict) -> None:
+    """Finite numbers for both runtimes; exit status 0, or a recorded abort at exit for the stock runtime."""
+    for key, _ in RUNTIMES:
+        calls, loop = section["calls"][key], section["loop"][key]
+        assert all(math.isfinite(calls[k]) and calls[k] > 0 for k, _ in C_HOST_CALLS)
+        assert math.isfinite(loop["wall_s"]) and loop["wall_s"] > 0
+        assert all(math.isfinite(loop[k]) for k in ("late_max_abs_theta_b", "theta_b_end"))
+        allowed = {0, *STOCK_EXIT_ABORTS} if key == "stock" else {0}
+        assert set(calls["exit_statuses"]) | set(loop["exit_statuses"]) <= allowed
 
 
 def test_bench_measures_every_master_and_writes_its_report(fmus, tmp_path):
@@ -21,10 +44,60 @@ def test_bench_measures_every_master_and_writes_its_report(fmus, tmp_path):
         "libcosim",
         "libcosim, worker threads",
         "in-process loop, no FMI",
+        "C host loop, our runtime",
+        "C host loop, stock runtime preloaded",
     }
     assert all(r["median_s"] > 0 for r in report["results"].values())
     assert [g["against"] for g in report["goals"]] == [g[1] for g in GOALS]
+    assert all(math.isfinite(g.get("ratio", g.get("value"))) for g in report["goals"])
+    _check_c_host(report["c_host"])
+    loops = report["c_host"]["loop"]
+    assert loops["ours"]["theta_b_end"] == pytest.approx(loops["stock"]["theta_b_end"], rel=1e-12, abs=0)
     assert [r["pairs"] for r in report["scaling"]["pairs"]] == [1, 2, 4, 8]
     assert json.loads((tmp_path / "bench.json").read_text())["steps"] == 300
-    assert "| mwip-cosim |" in (tmp_path / "bench.md").read_text()
+    md = (tmp_path / "bench.md").read_text()
+    assert "| mwip-cosim |" in md
+    assert "| C host fmi2DoStep, our runtime: ≤ 1.5 µs per call |" in md
+    assert "| fmi2GetReal of 4 |" in md and "| stock runtime preloaded |" in md
     assert (tmp_path / "bench.png").stat().st_size > 10_000
+
+
+def test_c_host_late_errors_of_both_runtimes_agree(fmus, tmp_path):
+    """Past 5 s (where the late error starts), our runtime and the stock one compute the same loop."""
+    trivial = build_trivial_fmus(tmp_path / "trivial")
+    stock_trivial = build_trivial_fmus(tmp_path / "stock" / "trivial", stock=True)
+    stock = build_stock_fmus(tmp_path / "stock")
+    ours = closed_loop_fmus(fmus)
+    section = c_host_bench(
+        {
+            "ours": {"trivial": trivial["plant"], "plant": ours["plant"], "controller": ours["controller"]},
+            "stock": {
+                "trivial": stock_trivial["plant"],
+                "plant": stock["MwipPlant"],
+                "controller": stock["TsmcNdoController"],
+            },
+        },
+        tmp_path / "c_host",
+        repeats=1,
+        stop_time=6.0,
+        step=1e-3,
+        calls=1000,
+    )
+    _check_c_host(section)
+    ours_loop, stock_loop = section["loop"]["ours"], section["loop"]["stock"]
+    assert ours_loop["late_max_abs_theta_b"] > 0
+    for name in ("late_max_abs_theta_b", "theta_b_end"):
+        assert ours_loop[name] == pytest.approx(stock_loop[name], rel=1e-12, abs=0)
+        assert section[f"{name}_relative_difference"] <= 1e-12
+
+
+def test_a_stock_run_that_aborts_at_exit_after_complete_output_is_recorded(tmp_path):
+    """The stock runtime may abort at process exit (heap corruption in its destructor): kept, with its status."""
+    host = tmp_path / "fake_host"
+    host.write_text("#!/bin/sh\necho getReal4_us=8.0\necho setReal1_us=7.5\necho doStep_us=7.0\nkill -ABRT $$\n")
+    host.chmod(0o755)
+    keys = tuple(k for k, _ in C_HOST_CALLS)
+    values, status = run_c_host(host, ["calls", "PLANT", "10"], True, keys)
+    assert status in STOCK_EXIT_ABORTS and values == {"getReal4_us": 8.0, "setReal1_us": 7.5, "doStep_us": 7.0}
+    with pytest.raises(RuntimeError, match="exited with"):
+        run_c_host(host, ["calls", "PLANT", "10"], False, keys)  # our runtime: an abort is a failure

@@ -7,11 +7,15 @@ Not a timed test: it measures and reports. On the same FMU files it times
    (2 ``fmi2DoStep``, 2 ``fmi2SetReal``, 2 ``fmi2GetReal``, 1 ``fmi2GetBoolean``) through
    preallocated arrays: the floor for any Python master on these FMUs;
 3. the same raw loop on *trivial* FMUs (same interface, ``do_step`` does nothing): the FMI-call floor
-   of pythonfmu's runtime itself;
+   of the FMUs' runtime itself;
 4. fmpy's ``simulate_ssp`` on the package of :func:`~.ssp.export_ssp`;
 5. libcosim (:func:`~.libcosim.simulate_libcosim`), in the calling thread (how we run it) and with
    its default worker threads;
 6. the in-process loop of the same math, without FMI (:func:`~.inprocess.simulate_inprocess`);
+7. a plain C host (``c_host/fmi_host.c``, no Python in its process): the cost of single FMI calls on
+   the trivial plant, and the scenario's loop, with our runtime and with pythonfmu 0.7's stock runtime
+   (libpython preloaded, as that runtime needs); the stock FMUs are built from the same sources in a
+   temporary folder for this comparison only;
 
 then the scaling of our master against the horizon, the number of plant/controller pairs in one
 master and the communication step, and optionally the verification suite per profile. Medians of
@@ -23,36 +27,49 @@ from __future__ import annotations
 
 import ctypes
 import json
+import os
+import re
+import shutil
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
 # The installed pythonfmu, imported before any FMU runs here: a pythonfmu FMU puts its bundled copy
-# (without the builder's binaries) on sys.path, and the first import wins (build_trivial_fmus needs it).
+# (without the builder's binaries) on sys.path, and the first import wins (the builds here need it).
 import pythonfmu  # noqa: F401, E402
 
+from .atomic import atomic_write
 from .master import Connection, _Instance, simulate
 from .scenario import CLOSED_LOOP, closed_loop_fmus
 
-#: The goals of the performance issue, as ratios: (what, against, at most).
+#: The goals of the performance issues: (what, against, at most). ``what`` and ``against`` name
+#: measurements and the limit bounds the ratio of their medians; with ``against`` None, the limit is
+#: absolute, in the unit of ``what`` (µs per call for the C host's single calls).
 GOALS = (
     ("mwip-cosim", "raw ctypes loop, same FMUs", 1.25),
     ("mwip-cosim", "fmpy simulate_ssp", 1 / 3),
     ("mwip-cosim", "libcosim", 1 / 10),
     ("mwip-cosim", "libcosim, worker threads", 1 / 10),
+    ("C host fmi2GetReal of 4, our runtime", None, 1.5),
+    ("C host fmi2SetReal of 1, our runtime", None, 1.5),
+    ("C host fmi2DoStep, our runtime", None, 1.5),
+    ("C host loop, our runtime", "C host loop, stock runtime preloaded", 1 / 3),
 )
 
+#: The single calls of ``fmi_host calls``: its output key and the label in the report.
+C_HOST_CALLS = (("getReal4_us", "fmi2GetReal of 4"), ("setReal1_us", "fmi2SetReal of 1"), ("doStep_us", "fmi2DoStep"))
+
+#: The two runtimes of the C host section: ours, and pythonfmu 0.7's stock one (for the comparison only).
+RUNTIMES = (("ours", "our runtime"), ("stock", "stock runtime preloaded"))
+
 _TRIVIAL = '''"""A trivial FMU for mwip-cosim bench: the interface of {model}, no computation."""
-
-import ctypes
-
+{preamble}
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
-
-ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))  # see ENTRY_SCRIPT in mwip_cosim/build.py
 
 
 class {name}(Fmi2Slave):
@@ -74,38 +91,120 @@ class {name}(Fmi2Slave):
         return True
 '''
 
+#: Only in the stock-runtime FMUs of the comparison, never in ours: pythonfmu 0.7's binary releases the
+#: entry module's namespace dict once too often per fmi2Instantiate (its findClass calls Py_DECREF on
+#: the borrowed result of PyModule_GetDict). This line runs at the import and at each re-execution of
+#: the script and keeps the count one above the truth, so that the namespace is never freed under it.
+_STOCK_DEFECT_WORKAROUND = """
+import ctypes
 
-def build_trivial_fmus(out: Path) -> dict[str, Path]:
-    """Build the two trivial FMUs (plant and controller interfaces) with pythonfmu.
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))  # the stock runtime's defect, see mwip_cosim/bench.py
+"""
+
+_TRIVIAL_SPECS = {
+    "plant": ("MwipBenchTrivialPlant", ("u", "tau_ext"), ("theta_w", "omega_w", "theta_b", "omega_b"), ("fallen",)),
+    "controller": (
+        "MwipBenchTrivialController",
+        ("theta_w", "omega_w", "theta_b", "omega_b"),
+        ("u", "S", "tau_d1_hat", "tau_d2_hat", "v"),
+        (),
+    ),
+}
+
+
+def _build_fmu(
+    script: Path, text: str, class_name: str, dest: Path, stock: bool, runtime: dict | None, project_files=()
+) -> Path:
+    """Write the entry script and build the FMU ``dest``: with our runtime, or (``stock``) pythonfmu's binary kept.
+
+    Like :func:`~.build.build_fmus`, forgets the modules the build imported from the staging folder.
+    """
+    from .build import build_python_fmu, installed_fmu_builder
+
+    script.write_text(text)
+    names = {script.stem, *(Path(f).name for f in project_files)}
+    loaded = set(sys.modules)
+    try:
+        if stock:
+            built = installed_fmu_builder().build_FMU(
+                script, dest=dest, project_files=list(project_files), needsExecutionTool=False
+            )
+            return Path(built)
+        return build_python_fmu(script, dest, class_name, tuple(project_files), runtime, needsExecutionTool=False)
+    finally:
+        for name in [m for m in sys.modules if m not in loaded and m.partition(".")[0] in names]:
+            del sys.modules[name]
+        if str(script.parent) in sys.path:
+            sys.path.remove(str(script.parent))
+
+
+def build_trivial_fmus(out: Path, stock: bool = False) -> dict[str, Path]:
+    """Build the two trivial FMUs (plant and controller interfaces), with our runtime.
 
     Parameters
     ----------
     out : pathlib.Path
         Directory for the FMUs.
+    stock : bool, optional
+        Keep pythonfmu 0.7's stock binary instead (for the comparison only; the script then carries
+        :data:`_STOCK_DEFECT_WORKAROUND`).
 
     Returns
     -------
     dict of str to pathlib.Path
         ``{"plant": ..., "controller": ...}``.
     """
-    from .build import installed_fmu_builder
+    from .build import compile_runtime
 
-    FmuBuilder = installed_fmu_builder()
-    specs = {
-        "plant": ("MwipBenchTrivialPlant", ("u", "tau_ext"), ("theta_w", "omega_w", "theta_b", "omega_b"), ("fallen",)),
-        "controller": (
-            "MwipBenchTrivialController",
-            ("theta_w", "omega_w", "theta_b", "omega_b"),
-            ("u", "S", "tau_d1_hat", "tau_d2_hat", "v"),
-            (),
-        ),
-    }
     fmus = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for role, (name, inputs, outputs, flags) in specs.items():
-            script = Path(tmp) / f"{name.lower()}.py"
-            script.write_text(_TRIVIAL.format(model=role, name=name, inputs=inputs, outputs=outputs, flags=flags))
-            fmus[role] = Path(FmuBuilder.build_FMU(script, dest=out, needsExecutionTool=False))
+    with tempfile.TemporaryDirectory(prefix="mwip_trivial_") as tmp:
+        tmp = Path(tmp)
+        runtime = None if stock else {"linux64": compile_runtime(tmp)}
+        preamble = _STOCK_DEFECT_WORKAROUND if stock else ""
+        for role, (name, inputs, outputs, flags) in _TRIVIAL_SPECS.items():
+            text = _TRIVIAL.format(
+                model=role, name=name, inputs=inputs, outputs=outputs, flags=flags, preamble=preamble
+            )
+            script = tmp / f"{name.lower()}{'_stock' if stock else ''}.py"
+            fmus[role] = _build_fmu(script, text, name, out / f"{name}.fmu", stock, runtime)
+    return fmus
+
+
+def build_stock_fmus(out: Path, models: tuple[str, ...] = ("MwipPlant", "TsmcNdoController")) -> dict[str, Path]:
+    """The project's FMUs from the same sources as :func:`~.build.build_fmus`, with pythonfmu's stock binary.
+
+    For the comparison of ``mwip-cosim bench`` only (built into a temporary folder, never shipped):
+    the entry script carries :data:`_STOCK_DEFECT_WORKAROUND`, and the bundled package and the script
+    get a ``_stock`` suffix, so that no module name is shared with our FMUs.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        Directory for the FMUs.
+    models : tuple of str, optional
+        Model identifiers of :data:`~.build.FMUS`.
+
+    Returns
+    -------
+    dict of str to pathlib.Path
+        Model identifier to FMU.
+    """
+    from .build import ENTRY_SCRIPT, FMUS, bundled_package, source_dir, source_tag
+
+    tag = source_tag()
+    docstring, _, body = ENTRY_SCRIPT.partition("\n\n")
+    fmus = {}
+    with tempfile.TemporaryDirectory(prefix="mwip_stock_") as staging:
+        staging = Path(staging)
+        for spec in (s for s in FMUS if s.model in models):
+            package = f"{bundled_package(spec.model, tag)}_stock"
+            shutil.copytree(source_dir(), staging / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+            text = f"{docstring}\n{_STOCK_DEFECT_WORKAROUND}\n{body}".format(
+                model=spec.model, package=package, module=spec.module
+            )
+            script = staging / f"{spec.model}_{tag}_stock.py"
+            dest = out / f"{spec.model}.fmu"
+            fmus[spec.model] = _build_fmu(script, text, spec.model, dest, True, None, (staging / package,))
     return fmus
 
 
@@ -175,6 +274,163 @@ def raw_loop(fmus: dict[str, Path], stop_time: float, step: float) -> float:
 def _median(run: Callable[[], float], repeats: int) -> tuple[float, list[float]]:
     times = [run() for _ in range(repeats)]
     return statistics.median(times), times
+
+
+def _unpack(fmu: Path, out: Path) -> Path:
+    """Unpack an FMU into ``out/<stem>``: what a C host is given."""
+    target = out / fmu.stem
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(target)
+    return target
+
+
+def c_host_env(stock: bool) -> dict[str, str]:
+    """The environment of an ``fmi_host`` process: PATH only; for the stock runtime, libpython preloaded.
+
+    Parameters
+    ----------
+    stock : bool
+        The FMUs carry pythonfmu 0.7's stock binary, which does not link libpython.
+
+    Returns
+    -------
+    dict of str to str
+        The environment.
+    """
+    from .build import build_libpython
+
+    env = {"PATH": os.environ.get("PATH", "")}
+    if stock:
+        libpython = build_libpython()
+        if not libpython:
+            raise RuntimeError(f"the stock runtime needs a shared libpython to preload; {sys.executable} has none")
+        env["LD_PRELOAD"] = libpython
+    return env
+
+
+#: Exit statuses of a stock-runtime run that are recorded, not fatal, when its output is complete: the
+#: stock runtime may abort at process exit (heap corruption in its library destructor), after the work.
+STOCK_EXIT_ABORTS = (-6, 134)
+
+
+def run_c_host(exe: Path, args: list[str], stock: bool, keys: tuple[str, ...]) -> tuple[dict[str, float], int]:
+    """Run ``fmi_host`` once and read its ``key=value`` results.
+
+    Parameters
+    ----------
+    exe : pathlib.Path
+        The compiled host (:func:`~.build.compile_c_host`).
+    args : list of str
+        Its command and arguments (``calls PLANT N``, ``loop PLANT CONTROLLER STOP STEP``).
+    stock : bool
+        The FMUs carry the stock runtime (see :func:`c_host_env`).
+    keys : tuple of str
+        The results the output must hold.
+
+    Returns
+    -------
+    tuple of (dict of str to float, int)
+        The results and the exit status (0, or for the stock runtime one of :data:`STOCK_EXIT_ABORTS`).
+
+    Raises
+    ------
+    RuntimeError
+        If the output lacks a key, a loop failed, or the exit status is another one.
+    """
+    p = subprocess.run([str(exe), *args], capture_output=True, text=True, env=c_host_env(stock), check=False)
+    values = {k: float(v) for k, v in re.findall(r"\b(\w+)=(\S+)", p.stdout) if k in keys}
+    ok = p.returncode == 0 or (stock and p.returncode in STOCK_EXIT_ABORTS)
+    if not ok or set(values) != set(keys) or values.get("failed", 0.0) != 0.0:
+        tail = "\n".join((p.stdout + p.stderr).strip().splitlines()[-5:])
+        runtime = "stock runtime" if stock else "our runtime"
+        raise RuntimeError(f"fmi_host {args[0]} ({runtime}) exited with {p.returncode}: {tail}")
+    return values, p.returncode
+
+
+def _relative_difference(a: float, b: float) -> float:
+    scale = max(abs(a), abs(b))
+    return abs(a - b) / scale if scale else 0.0
+
+
+def c_host_bench(
+    fmus: dict[str, dict[str, Path]],
+    work: Path,
+    repeats: int,
+    stop_time: float,
+    step: float,
+    calls: int = 100_000,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Single-call costs and the closed loop in a plain C host, with our runtime and with the stock one.
+
+    The host is compiled once into ``work``. Per runtime: ``fmi_host calls`` on the trivial plant
+    (µs per call of getReal of the 4 outputs, setReal of ``u``, doStep) and ``fmi_host loop`` of the
+    plant and the TSMC-NDO controller (the host's own wall time; its late error and final angle).
+    Our runtime runs with PATH only; the stock runtime with libpython preloaded. The runs of the two
+    alternate; medians over ``repeats``.
+
+    Parameters
+    ----------
+    fmus : dict
+        Per runtime (``"ours"``, ``"stock"``), the FMUs ``trivial`` (the trivial plant), ``plant`` and
+        ``controller``.
+    work : pathlib.Path
+        A scratch directory (the host and the unpacked FMUs).
+    repeats : int
+        Runs per measurement.
+    stop_time : float
+        Horizon of the loop [s].
+    step : float
+        Communication step [s].
+    calls : int, optional
+        Calls per single-call measurement.
+    progress : callable, optional
+        Receives one line per measurement.
+
+    Returns
+    -------
+    dict
+        ``calls`` and ``loop`` per runtime, with the runs and their exit statuses; the relative
+        differences of the two runtimes' late errors and final angles.
+    """
+    from .build import compile_c_host
+
+    say = progress or (lambda line: None)
+    work.mkdir(parents=True, exist_ok=True)
+    exe = compile_c_host(work / "fmi_host")
+    dirs = {k: {role: _unpack(f, work / k / role) for role, f in fmus[k].items()} for k, _ in RUNTIMES}
+    call_keys = tuple(k for k, _ in C_HOST_CALLS)
+    loop_keys = ("late_max_abs_theta_b", "theta_b_end", "failed", "wall_s")
+    runs: dict[tuple[str, str], list] = {(k, what): [] for k, _ in RUNTIMES for what in ("calls", "loop")}
+    for _ in range(repeats):
+        for key, label in RUNTIMES:
+            d, stock = dirs[key], key == "stock"
+            say(f"bench: C host, single calls, {label}")
+            runs[key, "calls"].append(run_c_host(exe, ["calls", str(d["trivial"]), str(calls)], stock, call_keys))
+            say(f"bench: C host, {stop_time:g} s loop, {label}")
+            loop = ["loop", str(d["plant"]), str(d["controller"]), repr(stop_time), repr(step)]
+            runs[key, "loop"].append(run_c_host(exe, loop, stock, loop_keys))
+    section: dict = {"calls_per_measurement": calls, "calls": {}, "loop": {}}
+    for key, label in RUNTIMES:
+        values, statuses = zip(*runs[key, "calls"], strict=True)
+        medians = {k: statistics.median(v[k] for v in values) for k in call_keys}
+        section["calls"][key] = {"label": label, **medians, "runs": list(values), "exit_statuses": list(statuses)}
+        values, statuses = zip(*runs[key, "loop"], strict=True)
+        walls = [v["wall_s"] for v in values]
+        section["loop"][key] = {
+            "label": label,
+            "wall_s": statistics.median(walls),
+            "runs_s": walls,
+            "late_max_abs_theta_b": values[0]["late_max_abs_theta_b"],
+            "theta_b_end": values[0]["theta_b_end"],
+            "runs": list(values),
+            "exit_statuses": list(statuses),
+        }
+        say(f"bench: C host, {label}: loop {section['loop'][key]['wall_s']:.3f} s")
+    ours, stock = section["loop"]["ours"], section["loop"]["stock"]
+    for name in ("late_max_abs_theta_b", "theta_b_end"):
+        section[f"{name}_relative_difference"] = _relative_difference(ours[name], stock[name])
+    return section
 
 
 def pairs_loop(fmus_dir: Path, pairs: int, stop_time: float, step: float) -> float:
@@ -261,10 +517,13 @@ def run_bench(
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         trivial = build_trivial_fmus(tmp / "trivial")
+        # The stock runtime's FMUs, for the C host's comparison only (this folder, never shipped).
+        stock_trivial = build_trivial_fmus(tmp / "stock" / "trivial", stock=True)
+        stock = build_stock_fmus(tmp / "stock")
         ssp = export_ssp(fmus_dir, tmp / "loop.ssp", stop_time=stop_time, step=step)
         record("mwip-cosim", lambda: simulate_closed_loop(fmus_dir, stop_time=stop_time, step=step).wall_time)
         record("raw ctypes loop, same FMUs", lambda: raw_loop(closed_loop_fmus(fmus_dir), stop_time, step))
-        record("raw ctypes loop, trivial FMUs", lambda: _in_subprocess(trivial, stop_time, step))
+        record("raw ctypes loop, trivial FMUs", lambda: raw_loop(trivial, stop_time, step))
         record("fmpy simulate_ssp", lambda: _timed(lambda: simulate_ssp_fmpy(ssp)))
         record(
             "libcosim",
@@ -277,6 +536,29 @@ def run_bench(
             ],
         )
         record("in-process loop, no FMI", lambda: _timed(lambda: simulate_inprocess(step, stop_time)))
+        project = closed_loop_fmus(fmus_dir)
+        c_host = c_host_bench(
+            {
+                "ours": {"trivial": trivial["plant"], "plant": project["plant"], "controller": project["controller"]},
+                "stock": {
+                    "trivial": stock_trivial["plant"],
+                    "plant": stock["MwipPlant"],
+                    "controller": stock["TsmcNdoController"],
+                },
+            },
+            tmp / "c_host",
+            repeats,
+            stop_time,
+            step,
+            progress=say,
+        )
+    for key, label in RUNTIMES:
+        loop = c_host["loop"][key]
+        results[f"C host loop, {label}"] = {
+            "median_s": loop["wall_s"],
+            "runs_s": loop["runs_s"],
+            "us_per_step": loop["wall_s"] / n * 1e6,
+        }
 
     scaling: dict[str, list] = {"horizon": [], "pairs": [], "step": []}
 
@@ -314,10 +596,13 @@ def run_bench(
             verification[profile] = time.perf_counter() - t0
 
     ours = results["mwip-cosim"]["median_s"]
+    measured = {name: r["median_s"] for name, r in results.items()}
+    measured |= {f"C host {label}, our runtime": c_host["calls"]["ours"][k] for k, label in C_HOST_CALLS}
     goals = []
-    for what, against, limit in GOALS:
-        ratio = results[what]["median_s"] / results[against]["median_s"]
-        goals.append({"what": what, "against": against, "ratio": ratio, "goal": limit, "met": ratio <= limit})
+    for what, against, limit in GOALS:  # against None: an absolute limit, in the unit of `what`
+        value = measured[what] if against is None else measured[what] / measured[against]
+        key = "value" if against is None else "ratio"
+        goals.append({"what": what, "against": against, key: value, "goal": limit, "met": value <= limit})
     report = {
         "stop_time_s": stop_time,
         "step_s": step,
@@ -326,26 +611,14 @@ def run_bench(
         "results": results,
         "goals": goals,
         "wall_goal": {"goal_s": 1.0, "measured_s": ours, "met": ours <= 1.0},
+        "c_host": c_host,
         "scaling": scaling,
         "verification_wall_s": verification,
     }
-    (out / "bench.json").write_text(json.dumps(report, indent=2) + "\n")
-    (out / "bench.md").write_text(bench_markdown(report))
+    atomic_write(out / "bench.json", lambda f: f.write(json.dumps(report, indent=2) + "\n"))
+    atomic_write(out / "bench.md", lambda f: f.write(bench_markdown(report)))
     _plot(report, out / "bench.png")
     return report
-
-
-def _in_subprocess(fmus: dict[str, Path], stop_time: float, step: float) -> float:
-    """:func:`raw_loop` in a fresh process: the trivial FMUs carry pythonfmu's stock binary, and a process
-    that had loaded both it and ours was seen to abort at exit (heap corruption in pythonfmu's runtime)."""
-    code = (
-        "import sys; from pathlib import Path; from mwip_cosim.bench import raw_loop; "
-        "print(raw_loop({'plant': Path(sys.argv[1]), 'controller': Path(sys.argv[2])}, "
-        "float(sys.argv[3]), float(sys.argv[4])))"
-    )
-    args = [sys.executable, "-c", code, str(fmus["plant"]), str(fmus["controller"]), repr(stop_time), repr(step)]
-    p = subprocess.run(args, capture_output=True, text=True, check=True)
-    return float(p.stdout.strip().splitlines()[-1])
 
 
 def _timed(run: Callable[[], object]) -> float:
@@ -355,7 +628,7 @@ def _timed(run: Callable[[], object]) -> float:
 
 
 def bench_markdown(report: dict) -> str:
-    """The report as Markdown: per-step costs, the goals as ratios, the scaling tables.
+    """The report as Markdown: per-step costs, the goals, the C host's measurements, the scaling tables.
 
     Parameters
     ----------
@@ -378,11 +651,19 @@ def bench_markdown(report: dict) -> str:
     ]
     for name, r in res.items():
         lines.append(f"| {name} | {r['median_s']:.3f} | {r['us_per_step']:.1f} | {r['median_s'] / floor:.2f}× |")
+    c = report["c_host"]
+    stock_call = {f"C host {label}, our runtime": c["calls"]["stock"][k] for k, label in C_HOST_CALLS}
     lines += ["", "| goal | measured | met |", "|---|---|---|"]
     for g in report["goals"]:
-        target = f"≤ {g['goal']:.2f}×" if g["goal"] >= 1 else f"≥ {1 / g['goal']:.0f}× faster"
-        measured = f"{g['ratio']:.2f}×" if g["goal"] >= 1 else f"{1 / g['ratio']:.2f}× faster"
-        lines.append(f"| {g['what']} against {g['against']}: {target} | {measured} | {'yes' if g['met'] else 'no'} |")
+        if g["against"] is None:
+            what = f"{g['what']}: ≤ {g['goal']:g} µs per call"
+            measured = f"{g['value']:.2f} µs (stock: {stock_call[g['what']]:.2f} µs)"
+        elif g["goal"] >= 1:
+            what, measured = f"{g['what']} against {g['against']}: ≤ {g['goal']:.2f}×", f"{g['ratio']:.2f}×"
+        else:
+            what = f"{g['what']} against {g['against']}: ≥ {1 / g['goal']:.0f}× faster"
+            measured = f"{1 / g['ratio']:.2f}× faster"
+        lines.append(f"| {what} | {measured} | {'yes' if g['met'] else 'no'} |")
     w = report["wall_goal"]
     lines.append(
         f"| the scenario in about {w['goal_s']:g} s | {w['measured_s']:.2f} s | {'yes' if w['met'] else 'no'} |"
@@ -398,9 +679,9 @@ def bench_markdown(report: dict) -> str:
         f"- Our master costs {ours - fmus_cost:.1f} µs per step over the raw loop on the same FMUs "
         f"({fmus_cost:.1f} µs): the FMUs are almost all of it.",
         f"- The FMUs' cost is the math ({math_cost:.1f} µs per step in plain Python, measured by the in-process "
-        f"loop) plus pythonfmu's FMI bridge ({trivial:.1f} µs for the 7 calls of a step on trivial FMUs, about "
-        f"{trivial / 7:.1f} µs per call), plus the adapters. No master can go below their sum with these FMUs: "
-        f"{(math_cost + trivial) * n * 1e-6:.2f} s for the scenario, so about 1 s is out of reach for Python FMUs.",
+        f"loop) plus the FMI bridge, our runtime called through ctypes ({trivial:.1f} µs for the 7 calls of a step "
+        f"on trivial FMUs, about {trivial / 7:.1f} µs per call), plus the adapters. No Python master can go below "
+        f"their sum with these FMUs: {(math_cost + trivial) * n * 1e-6:.2f} s for the scenario.",
         f"- Against fmpy's `simulate_ssp` ({res['fmpy simulate_ssp']['us_per_step']:.1f} µs): the ratio of two "
         "masters that run the same FMUs is at most (their overhead + FMUs) / (our overhead + FMUs); the FMUs' share "
         "bounds it.",
@@ -408,7 +689,9 @@ def bench_markdown(report: dict) -> str:
         f"the same floor as ours; with its default worker threads it costs "
         f"{res['libcosim, worker threads']['us_per_step']:.1f} µs, the thread hand-off. We run it in the calling "
         "thread because in a worker thread an FMU error aborts the process (see the README).",
+        _c_host_why(report),
     ]
+    lines += _c_host_markdown(report)
     for key, label in (("horizon", "stop_time_s"), ("pairs", "pairs"), ("step", "step_s")):
         lines += ["", f"Scaling against {key}:", "", f"| {label} | wall [s] | per step [µs] |", "|---|---|---|"]
         lines += [f"| {r[label]:g} | {r['wall_s']:.3f} | {r['us_per_step']:.1f} |" for r in report["scaling"][key]]
@@ -416,6 +699,66 @@ def bench_markdown(report: dict) -> str:
         lines += ["", "| verify profile | wall [s] |", "|---|---|"]
         lines += [f"| {p} | {s:.1f} |" for p, s in report["verification_wall_s"].items()]
     return "\n".join(lines) + "\n"
+
+
+def _c_host_why(report: dict) -> str:
+    c, n = report["c_host"], report["steps"]
+    ours, stock = c["calls"]["ours"], c["calls"]["stock"]
+    per_step = {k: c["loop"][k]["wall_s"] / n * 1e6 for k, _ in RUNTIMES}
+    # Per step the loop makes 2 doStep, 2 getReal (4 values, 1 value) and 2 setReal (4 values, 1 value):
+    # twice each single call, roughly.
+    calls_gap = 2 * sum(stock[k] - ours[k] for k, _ in C_HOST_CALLS)
+    return (
+        f"- In the C host, our runtime's own cost on trivial FMUs is {ours['getReal4_us']:.2f} µs for getReal of 4, "
+        f"{ours['setReal1_us']:.2f} µs for setReal of 1 and {ours['doStep_us']:.2f} µs for doStep (stock: "
+        f"{stock['getReal4_us']:.2f}, {stock['setReal1_us']:.2f}, {stock['doStep_us']:.2f} µs): the call into the "
+        f"slave's Python method and back, nothing else. The scenario's loop costs {per_step['ours']:.1f} µs per step "
+        f"with our runtime and {per_step['stock']:.1f} µs with the stock one. The FMUs' Python code is the same in "
+        f"both, so the {per_step['stock'] - per_step['ours']:.1f} µs between them are the two runtimes' cost of the 6 "
+        f"calls of a step (the single-call differences above suggest about {calls_gap:.0f} µs); the math, paid by "
+        "both, bounds the ratio."
+    )
+
+
+def _c_host_markdown(report: dict) -> list[str]:
+    c, n = report["c_host"], report["steps"]
+    lines = [
+        "",
+        f"C host (`fmi_host`, no Python in its process), median of {report['repeats']}: our runtime with PATH only; "
+        "pythonfmu 0.7's stock runtime with libpython preloaded, on FMUs built from the same sources for this "
+        "comparison only.",
+        "",
+        f"| single call, trivial plant ({c['calls_per_measurement']} calls) | our runtime [µs] | stock runtime [µs] "
+        "| stock / ours |",
+        "|---|---|---|---|",
+    ]
+    ours, stock = c["calls"]["ours"], c["calls"]["stock"]
+    lines += [f"| {label} | {ours[k]:.3f} | {stock[k]:.3f} | {stock[k] / ours[k]:.1f}× |" for k, label in C_HOST_CALLS]
+    lines += [
+        "",
+        f"| the loop, {report['stop_time_s']:g} s at {report['step_s'] * 1e3:g} ms | wall [s] | per step [µs] "
+        "| late max abs theta_b [rad] | theta_b(end) [rad] | exit statuses |",
+        "|---|---|---|---|---|---|",
+    ]
+    for key, label in RUNTIMES:
+        r = c["loop"][key]
+        statuses = ", ".join(str(s) for s in r["exit_statuses"])
+        lines.append(
+            f"| {label} | {r['wall_s']:.3f} | {r['wall_s'] / n * 1e6:.1f} | {r['late_max_abs_theta_b']:.9e} "
+            f"| {r['theta_b_end']:.9e} | {statuses} |"
+        )
+    lines += [
+        "",
+        f"The late errors of the two runtimes differ by {c['late_max_abs_theta_b_relative_difference']:.1e} "
+        f"(relative), the final angles by {c['theta_b_end_relative_difference']:.1e}.",
+    ]
+    aborted = sorted({s for k in ("calls", "loop") for s in c[k]["stock"]["exit_statuses"] if s})
+    if aborted:
+        lines.append(
+            f"Stock runs exited with {', '.join(map(str, aborted))} (SIGABRT) after complete output: the stock "
+            "runtime aborts at process exit (heap corruption in its library destructor); their numbers are kept."
+        )
+    return lines
 
 
 def _plot(report: dict, path: Path) -> None:
@@ -426,7 +769,7 @@ def _plot(report: dict, path: Path) -> None:
     names = list(report["results"])
     costs = [report["results"][k]["us_per_step"] for k in names]
     ax.barh(names, costs, color=[f"C{i}" for i in range(len(names))])
-    ax.set(xlabel="cost per communication step [µs]", title="Per-step cost, same FMUs (median)")
+    ax.set(xlabel="cost per communication step [µs]", title="Per-step cost (median)")
     ax.invert_yaxis()
     pairs = report["scaling"]["pairs"]
     unit = report["scaling"]["horizon"][0]["stop_time_s"]
@@ -438,5 +781,5 @@ def _plot(report: dict, path: Path) -> None:
     ax_s.set(xlabel=f"pairs, or horizon in units of {unit:g} s", ylabel="wall [s]", title="Linear scaling")
     ax_s.grid(alpha=0.3)
     ax_s.legend()
-    fig.savefig(path, dpi=110)
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
     plt.close(fig)
