@@ -357,7 +357,10 @@ def _sources() -> list[Path]:
 
 
 def source_tag() -> str:
-    """Content hash of the bundled sources: 12 hex digits of SHA-256.
+    """Content hash of what an FMU is made of: 12 hex digits of SHA-256.
+
+    The bundled sources, the runtime's C sources, and the code that compiles and packs them
+    (this module and :mod:`~.cross`, which hold the compiler flags).
 
     Returns
     -------
@@ -371,7 +374,8 @@ def source_tag() -> str:
         digest.update(b"\0")
         digest.update(path.read_bytes())
         digest.update(b"\0")
-    for path in (*RUNTIME_SOURCES, *RUNTIME_HEADERS):
+    here = Path(__file__).resolve().parent
+    for path in (*RUNTIME_SOURCES, *RUNTIME_HEADERS, here / "build.py", here / "cross.py"):
         digest.update(path.read_bytes())
     return digest.hexdigest()[:12]
 
@@ -421,7 +425,8 @@ def fmu_tag(path: str | Path) -> str | None:
 
 
 def fmus_current(out: str | Path) -> bool:
-    """True if every FMU exists in ``out`` and was built from the current sources.
+    """True if every FMU exists in ``out``, was built from the current sources, and has a binary for
+    every platform a build here would give it (win64 and darwin64 too once zig is installed).
 
     Parameters
     ----------
@@ -433,8 +438,18 @@ def fmus_current(out: str | Path) -> bool:
     bool
         Whether a rebuild can be skipped.
     """
+    from .cross import CROSS_PLATFORMS, zig_available
+
     tag = source_tag()
-    return all(fmu_tag(Path(out) / f"{spec.model}.fmu") == tag for spec in FMUS)
+    platforms = {"linux64", *(CROSS_PLATFORMS if zig_available() else ())}
+    for spec in FMUS:
+        path = Path(out) / f"{spec.model}.fmu"
+        if fmu_tag(path) != tag:
+            return False
+        with zipfile.ZipFile(path) as zf:
+            if {name.split("/")[1] for name in zf.namelist() if name.startswith("binaries/")} != platforms:
+                return False
+    return True
 
 
 def validate(path: str | Path) -> list[str]:
@@ -490,7 +505,9 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
     loaded = set(sys.modules)
     with tempfile.TemporaryDirectory(prefix="mwip_build_") as staging:
         staging = Path(staging)
-        runtime = {"linux64": compile_runtime(staging)}
+        from .cross import runtime_binaries  # cross imports this module
+
+        runtime = runtime_binaries(staging)
         for spec in specs:
             package = bundled_package(spec.model, tag)
             shutil.copytree(source_dir(), staging / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
