@@ -77,8 +77,13 @@ static const char* load_error(void) {
     const char* e = dlerror();
     return e ? e : "dlopen failed";
 }
+/* The process's global scope (the program and every RTLD_GLOBAL library), if it has an
+ * interpreter. Not RTLD_DEFAULT: on glibc that is NULL, the "not found" of this function. */
 static Library loaded_python(void) {
-    return dlsym(RTLD_DEFAULT, "Py_IsInitialized") ? RTLD_DEFAULT : NULL;
+    Library global = dlopen(NULL, RTLD_NOW);
+    if (global && dlsym(global, "Py_IsInitialized")) return global;
+    if (global) dlclose(global);
+    return NULL;
 }
 #endif
 
@@ -133,6 +138,55 @@ static int resolve(Library lib, char* missing, size_t size) {
     return ok;
 }
 
+#ifndef _WIN32
+#include <limits.h>
+#include <sys/stat.h>
+#include <wchar.h>
+
+static int is_file(const char* path) {
+    struct stat st;
+    return stat(path, &st) == 0 && S_ISREG(st.st_mode);
+}
+
+/*
+ * The home (prefix) of the libpython just loaded, for an interpreter started here: the directory
+ * above the first lib/python3.X/os.py found going up from the library's own directory. Without it
+ * CPython derives its prefix from the `python3` first on PATH (its getpath), which may be another
+ * installation or a virtual environment: another standard library, or none. PYTHONHOME, if set,
+ * wins (Python reads it). Returns 0 with `home` set, 1 if PYTHONHOME is set, -1 if not found.
+ */
+static int find_home(Library lib, char* home, size_t size, char* error, size_t esize) {
+    if (getenv("PYTHONHOME") && getenv("PYTHONHOME")[0]) return 1;
+    const char* (*get_version)(void) = (const char* (*)(void))symbol(lib, "Py_GetVersion");
+    int major = 0, minor = 0;
+    if (!get_version || sscanf(get_version(), "%d.%d", &major, &minor) != 2) {
+        snprintf(error, esize, "cannot read the version of the Python library");
+        return -1;
+    }
+    Dl_info info;
+    char dir[PATH_MAX], probe[PATH_MAX + 64];
+    if (!dladdr((void*)py.Py_InitializeEx, &info) || !info.dli_fname || !realpath(info.dli_fname, dir)) {
+        snprintf(error, esize, "cannot locate the Python %d.%d library file", major, minor);
+        return -1;
+    }
+    char library[PATH_MAX];
+    snprintf(library, sizeof library, "%s", dir);
+    for (char* slash = strrchr(dir, '/'); slash; slash = strrchr(dir, '/')) {
+        *slash = '\0'; /* dir: one level up */
+        snprintf(probe, sizeof probe, "%s/lib/python%d.%d/os.py", dir, major, minor);
+        if (is_file(probe)) {
+            snprintf(home, size, "%s", dir[0] ? dir : "/");
+            return 0;
+        }
+    }
+    snprintf(error, esize,
+             "cannot find the standard library of %s (no lib/python%d.%d/os.py in a directory above it); set "
+             "PYTHONHOME to its prefix",
+             library, major, minor);
+    return -1;
+}
+#endif
+
 static int start_locked(const char* recorded) {
     char missing[1024], name[64], tried[1536] = "";
     Library lib = loaded_python();
@@ -168,6 +222,23 @@ static int start_locked(const char* recorded) {
         return -1;
     }
     if (!py.Py_IsInitialized()) {
+#ifndef _WIN32
+        /* On Windows CPython finds its home from its DLL's location by itself. */
+        static char home[PATH_MAX];
+        static wchar_t* whome;
+        int found = find_home(lib, home, sizeof home, start_error, sizeof start_error);
+        if (found < 0) return -1;
+        if (found == 0) {
+            void (*set_home)(const wchar_t*) = (void (*)(const wchar_t*))symbol(lib, "Py_SetPythonHome");
+            wchar_t* (*decode)(const char*, size_t*) = (wchar_t * (*)(const char*, size_t*)) symbol(lib, "Py_DecodeLocale");
+            if (!set_home || !decode || !(whome = decode(home, NULL))) {
+                snprintf(start_error, sizeof start_error,
+                         "%s has no Py_SetPythonHome/Py_DecodeLocale: set PYTHONHOME=%s", source, home);
+                return -1;
+            }
+            set_home(whome); /* kept for the interpreter's life, as the API requires */
+        }
+#endif
         py.Py_InitializeEx(0);
         if (!py.Py_IsInitialized()) {
             snprintf(start_error, sizeof start_error, "Py_InitializeEx failed for %s", source);
@@ -205,24 +276,46 @@ void python_leave(PyGILState_STATE state) { py.PyGILState_Release(state); }
 
 #ifndef _WIN32
 static pthread_mutex_t sigint_lock = PTHREAD_MUTEX_INITIALIZER;
-static int sigint_depth;
+static int sigint_depth;     /* calls of this library inside a hold */
+static int sigint_installed; /* this library's recorder is the process's SIGINT action */
 static struct sigaction sigint_saved;
 static volatile sig_atomic_t sigint_pending;
 
-static void record_sigint(int signum) {
-    (void)signum;
+static void record_sigint(int signum, siginfo_t* info, void* context) {
+    (void)signum, (void)info, (void)context;
     sigint_pending = 1;
+}
+
+/* The recorder's action. Every FMU's binary is a copy of this library, with its own statics; the
+ * mask {SIGINT, SIGURG} marks a recorder of any copy, so that a copy finding another's installed
+ * (two FMUs stepping in two threads) leaves it alone instead of saving it as the host's action. */
+static struct sigaction recorder_action(void) {
+    struct sigaction a;
+    memset(&a, 0, sizeof a);
+    a.sa_sigaction = record_sigint;
+    sigemptyset(&a.sa_mask);
+    sigaddset(&a.sa_mask, SIGINT);
+    sigaddset(&a.sa_mask, SIGURG);
+    a.sa_flags = SA_SIGINFO | SA_RESTART;
+    return a;
+}
+
+static int is_recorder(const struct sigaction* a) {
+    return (a->sa_flags & SA_SIGINFO) && sigismember(&a->sa_mask, SIGURG) == 1 &&
+           sigismember(&a->sa_mask, SIGINT) == 1 && sigismember(&a->sa_mask, SIGTERM) == 0;
 }
 
 void hold_sigint(void) {
     pthread_mutex_lock(&sigint_lock);
     if (sigint_depth++ == 0) {
-        struct sigaction recorder;
-        memset(&recorder, 0, sizeof recorder);
-        recorder.sa_handler = record_sigint;
-        sigemptyset(&recorder.sa_mask);
-        recorder.sa_flags = SA_RESTART;
-        sigaction(SIGINT, &recorder, &sigint_saved);
+        struct sigaction recorder = recorder_action(), previous;
+        sigaction(SIGINT, &recorder, &previous);
+        if (is_recorder(&previous)) {
+            sigaction(SIGINT, &previous, NULL); /* another copy's hold: it records, it restores */
+        } else {
+            sigint_saved = previous;
+            sigint_installed = 1;
+        }
     }
     pthread_mutex_unlock(&sigint_lock);
 }
@@ -230,8 +323,11 @@ void hold_sigint(void) {
 void release_sigint(void) {
     int deliver = 0;
     pthread_mutex_lock(&sigint_lock);
-    if (--sigint_depth == 0) {
-        sigaction(SIGINT, &sigint_saved, NULL);
+    if (--sigint_depth == 0 && sigint_installed) {
+        struct sigaction current;
+        sigaction(SIGINT, &sigint_saved, &current);
+        if (current.sa_sigaction != record_sigint) sigaction(SIGINT, &current, NULL); /* not ours any more */
+        sigint_installed = 0;
         deliver = sigint_pending;
         sigint_pending = 0;
     }
