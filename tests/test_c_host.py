@@ -68,6 +68,13 @@ def test_two_loops_in_two_threads_of_a_c_host_are_independent(c_host, unpacked):
         assert c == single[0]
 
 
+def test_the_hosts_sigint_action_is_back_after_two_fmus_stepped_in_two_threads(c_host, unpacked):
+    # Two FMU binaries (two copies of the runtime, each with its own state) hold SIGINT back in
+    # overlapping calls from two threads; neither may leave its recorder installed.
+    out = run(c_host, "threads", unpacked["MwipPlant"], unpacked["TsmcNdoController"], 2.0, 1e-3)
+    assert "sigint_action=default" in out, out
+
+
 @pytest.mark.parametrize("logging", [0, 1])
 def test_an_invalid_parameter_is_fmi2error_with_its_message_logging_on_or_off(c_host, unpacked, logging):
     out = run(c_host, "init", unpacked["MwipPlant"], logging, "mw=-1")

@@ -10,7 +10,8 @@
  *       controller's inputs, read the controller, set the plant's u, step the plant, then the
  *       controller). Prints late_max_abs_theta_b (max |theta_b| over t >= 5 s) and theta_b_end.
  *   fmi_host threads PLANT CONTROLLER STOP STEP
- *       Two such loops at once, in two threads, each with its own instances.
+ *       Two such loops at once, in two threads, each with its own instances. Both commands then
+ *       print whether the process's SIGINT action is still the default one (sigint_action=).
  *   fmi_host init FMU LOGGING [var=value ...]
  *       Instantiate (loggingOn = LOGGING), set the values in initialization mode, exit it, one step.
  *   fmi_host step FMU N
@@ -30,6 +31,7 @@
 #include <dlfcn.h>
 #include <math.h>
 #include <pthread.h>
+#include <signal.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -304,6 +306,10 @@ int main(int argc, char** argv) {
             printf("loop %d: late_max_abs_theta_b=%.17g theta_b_end=%.17g failed=%d\n", i, loops[i].late,
                    loops[i].end, loops[i].failed);
         printf("wall_s=%.6f\n", wall);
+        /* The FMUs hold SIGINT back during their long calls: after them, the host's action is back. */
+        struct sigaction action;
+        sigaction(SIGINT, NULL, &action);
+        printf("sigint_action=%s\n", action.sa_handler == SIG_DFL ? "default" : "changed");
         return 0;
     }
     Fmu fmu = {0};
