@@ -1,4 +1,4 @@
-"""The FMUs survive what crashes stock pythonfmu 0.7 FMUs: many instances, invalid parameters, GC.
+"""The FMUs survive what crashed pythonfmu 0.7's own runtime: many instances, invalid parameters, GC.
 
 Run in a subprocess, so that a crash fails this test instead of killing the suite.
 """
