@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -141,3 +142,22 @@ def test_build_without_pythonfmu_says_so_in_one_line(tmp_path):
     assert p.stderr.strip().splitlines() == [
         f"error: pythonfmu is not installed in {sys.executable}; install the project first: pip install -e ."
     ]
+
+
+def test_build_without_a_c_compiler_stops_with_one_line(tmp_path):
+    """No $CC and no cc/gcc/clang on PATH: no FMU at all (never one without its binary), one line."""
+    empty = tmp_path / "bin"
+    empty.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "CC"} | {"PATH": str(empty)}
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "build_fmus.py"), "--out", str(tmp_path / "fmus")],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert p.returncode == 1
+    assert p.stderr.strip().splitlines() == [
+        "error: building the FMUs needs a C compiler for their binary (none of $CC, cc, gcc, clang found); "
+        "install one, e.g. apt-get install gcc, or set CC"
+    ]
+    assert not list((tmp_path / "fmus").glob("*.fmu"))

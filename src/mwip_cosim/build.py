@@ -134,6 +134,31 @@ def c_compiler() -> str:
     return cc
 
 
+def run_compiler(command: list[str], what: str, cwd: Path | None = None) -> None:
+    """Run a compiler command; a failure is one :class:`BuildError` line with its first error.
+
+    Parameters
+    ----------
+    command : list of str
+        The command.
+    what : str
+        What it does, for the message ("compiling the C host").
+    cwd : pathlib.Path, optional
+        Its working directory.
+
+    Raises
+    ------
+    BuildError
+        If the compiler is missing or fails.
+    """
+    try:
+        subprocess.run(command, check=True, capture_output=True, text=True, cwd=cwd)
+    except (OSError, subprocess.CalledProcessError) as exc:
+        detail = (getattr(exc, "stderr", "") or str(exc)).strip().splitlines()
+        errors = [line for line in detail if "error" in line] or detail
+        raise BuildError(f"{what} failed: {errors[0] if errors else exc}") from exc
+
+
 def compile_runtime(out: Path) -> Path:
     """Compile the runtime (:data:`RUNTIME_SOURCES`) for this machine (linux64) into ``out/runtime.so``.
 
@@ -170,11 +195,7 @@ def compile_runtime(out: Path) -> Path:
         "-ldl",
         "-lpthread",
     ]
-    try:
-        subprocess.run(command, check=True, capture_output=True, text=True)
-    except (OSError, subprocess.CalledProcessError) as exc:
-        detail = (getattr(exc, "stderr", "") or str(exc)).strip().splitlines()
-        raise BuildError(f"compiling the FMU runtime failed: {detail[-1] if detail else exc}") from exc
+    run_compiler(command, "compiling the FMU runtime")
     return target
 
 
@@ -211,11 +232,7 @@ def compile_c_host(exe: Path) -> Path:
         "-lpthread",
         "-lm",
     ]
-    try:
-        subprocess.run(command, check=True, capture_output=True, text=True)
-    except (OSError, subprocess.CalledProcessError) as exc:
-        detail = (getattr(exc, "stderr", "") or str(exc)).strip().splitlines()
-        raise BuildError(f"compiling the C host failed: {detail[-1] if detail else exc}") from exc
+    run_compiler(command, "compiling the C host")
     return exe
 
 

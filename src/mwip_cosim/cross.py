@@ -25,7 +25,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .build import RUNTIME_SOURCES, BuildError, compile_runtime, fmi_headers
+from .build import RUNTIME_SOURCES, BuildError, compile_runtime, fmi_headers, run_compiler
 
 #: Cross-compiled platforms: FMI platform to zig target. darwin64 is built for macOS 11 and later (an
 #: explicit deployment target: zig's default is its own newest macOS, 15 for zig 0.17).
@@ -159,14 +159,7 @@ def cross_compile_runtime(platform: str, out: Path) -> Path:
         str(target),
         *map(str, RUNTIME_SOURCES),
     ]
-    try:
-        subprocess.run(command, check=True, capture_output=True, text=True, cwd=directory)
-    except (OSError, subprocess.CalledProcessError) as exc:
-        detail = (getattr(exc, "stderr", "") or str(exc)).strip().splitlines()
-        errors = [line for line in detail if "error" in line] or detail
-        raise BuildError(
-            f"cross-compiling the FMU runtime for {platform} with zig failed: {errors[0] if errors else exc}"
-        ) from exc
+    run_compiler(command, f"cross-compiling the FMU runtime for {platform} with zig", cwd=directory)
     if not target.is_file():
         raise BuildError(f"cross-compiling the FMU runtime for {platform} with zig wrote no {target.name}")
     return target
