@@ -136,20 +136,19 @@ def test_a_wrong_guid_or_resource_location_is_refused_with_a_message(c_host, unp
 
 
 def test_a_libpython_that_cannot_be_loaded_is_named_in_the_message(c_host, unpacked, tmp_path):
-    plant = tmp_path / "plant"
-    shutil.copytree(unpacked["MwipPlant"], plant)
+    # MWIP_LIBPYTHON is an explicit choice: used, or the start fails saying why (no silent fallback).
     env = {**c_host_env(), "MWIP_LIBPYTHON": str(tmp_path / "libpython-missing.so")}
-    # MWIP_LIBPYTHON comes first; when it does not load, the recorded library is used, and the
-    # run is the same.
-    out = run(c_host, "init", plant, 0, env=env)
-    assert "fmi2DoStep returned 0" in out
-    runtime = plant / "resources" / "runtime.txt"
-    runtime.write_text(re.sub(r"libpython=.*", f"libpython={tmp_path / 'recorded-missing.so'}", runtime.read_text()))
-    env["LD_LIBRARY_PATH"] = str(tmp_path)  # nothing there: only the system's search list remains
-    p = subprocess.run([str(c_host), "init", str(plant), "0"], capture_output=True, text=True, env=env, timeout=60)
-    if p.returncode == 0:
-        # The search list found a libpython of the system (here Debian's): the FMU ran all the same.
-        assert "fmi2DoStep returned 0" in p.stdout
-    else:
-        assert p.returncode == 2, p.stdout + p.stderr
-        assert "MWIP_LIBPYTHON" in p.stdout and "libpython-missing.so" in p.stdout, p.stdout
+    p = subprocess.run([str(c_host), "init", str(unpacked["MwipPlant"]), "0"], capture_output=True, text=True, env=env)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert f"MWIP_LIBPYTHON={tmp_path / 'libpython-missing.so'} cannot be loaded" in p.stdout, p.stdout
+    env["MWIP_LIBPYTHON"] = "libc.so.6"  # loads, but is no Python
+    p = subprocess.run([str(c_host), "init", str(unpacked["MwipPlant"]), "0"], capture_output=True, text=True, env=env)
+    assert p.returncode == 2 and "libc.so.6 lacks functions of the Python stable ABI" in p.stdout, p.stdout
+
+
+def test_two_fmu_binaries_instantiated_at_the_same_moment_start_one_interpreter(c_host, unpacked):
+    # Each FMU's binary is a copy of the runtime with its own statics: only the process-wide lock
+    # keeps two of them from both starting an interpreter (without it: a crash in most runs).
+    for _ in range(10):
+        out = run(c_host, "race", unpacked["MwipPlant"], unpacked["TsmcNdoController"], timeout=60)
+        assert "race: statuses 0 0" in out, out

@@ -55,7 +55,7 @@ def compile_for(platform: str, out: Path, sources, *, include: Path | None = Non
     includes = ([f"-I{include}"] if include else []) + [f"-I{fmi_headers()}"]
     if platform == "linux64":
         flags = ["-shared", "-fPIC", "-O2", "-std=c99", "-D_GNU_SOURCE", "-fvisibility=hidden"]
-        command = [c_compiler(), *flags]
+        command = [*c_compiler(), *flags]
     else:
         zig = cross.zig_command()
         command = [*zig, "cc", "-target", cross.CROSS_PLATFORMS[platform], *cross.ZIG_FLAGS]
@@ -72,7 +72,7 @@ def stub_python(platform: str, out: Path) -> tuple[Path, str]:
     source.write_text(STUB_PYTHON)
     if platform == "linux64":
         library = out / "libpython3.11.so"
-        command = [c_compiler(), "-shared", "-fPIC", "-Wl,-soname,libpython3.11.so.1.0", "-o", str(library)]
+        command = [*c_compiler(), "-shared", "-fPIC", "-Wl,-soname,libpython3.11.so.1.0", "-o", str(library)]
         subprocess.run([*command, str(source)], check=True, capture_output=True, text=True)
         return library, "libpython3.11.so.1.0"
     # the runtime's flags: zig builds its C runtime libraries once per set of them (a minute for MinGW)

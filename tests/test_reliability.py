@@ -147,7 +147,7 @@ def test_fixed_parameter_after_initialization_is_refused(fmus):
     assert result[2]["values"] == [310.6]
 
 
-def test_reset_returns_to_the_start_and_keeps_the_status_channel(fmus):
+def test_reset_returns_to_the_start_and_keeps_reporting_errors(fmus):
     result = probe(
         fmus / "MwipPlant.fmu",
         ["set", {"mb": -1.0}],

@@ -184,7 +184,7 @@ def test_a_planted_double_decref_is_reported(c_host, raising_dir, tmp_path):
     planted = "py.Py_DecRef(in->methods[M_DO_STEP]); /* planted: released again by release_slave */ "
     (src / "fmi2_python.c").write_text(code[:anchor] + planted + code[anchor:])
     library = tmp_path / "planted.so"
-    command = [c_compiler(), "-shared", "-fPIC", "-O2", "-g", "-std=c99", "-D_GNU_SOURCE", "-fvisibility=hidden"]
+    command = [*c_compiler(), "-shared", "-fPIC", "-O2", "-g", "-std=c99", "-D_GNU_SOURCE", "-fvisibility=hidden"]
     command += [f"-I{fmi_headers()}", "-o", str(library), *map(str, sorted(src.glob("*.c"))), "-ldl", "-lpthread"]
     subprocess.run(command, check=True, capture_output=True, text=True)
     fmu = tmp_path / "RaisingSlave"

@@ -112,12 +112,13 @@ def fmi_headers() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def c_compiler() -> str:
-    """The C compiler for the FMUs' binary: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on PATH.
+def c_compiler() -> list[str]:
+    """The C compiler for the FMUs' binary: ``$CC`` (which may carry arguments, e.g. ``ccache gcc``),
+    else ``cc``, ``gcc`` or ``clang`` on PATH.
 
     Returns
     -------
-    str
+    list of str
         The compiler command.
 
     Raises
@@ -125,7 +126,10 @@ def c_compiler() -> str:
     BuildError
         If there is none: the FMUs cannot be built without their binary.
     """
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    import shlex
+
+    command = shlex.split(os.environ.get("CC", ""))
+    cc = command or [c for c in (shutil.which("cc"), shutil.which("gcc"), shutil.which("clang")) if c][:1]
     if not cc:
         raise BuildError(
             "building the FMUs needs a C compiler for their binary (none of $CC, cc, gcc, clang found); "
@@ -181,7 +185,7 @@ def compile_runtime(out: Path) -> Path:
         raise BuildError(f"the FMUs are built on Linux (this is {sys.platform}); see the README's platform list")
     target = out / "runtime.so"
     command = [
-        c_compiler(),
+        *c_compiler(),
         "-shared",
         "-fPIC",
         "-O2",
@@ -222,7 +226,7 @@ def compile_c_host(exe: Path) -> Path:
         Without a C compiler, or if it fails.
     """
     command = [
-        c_compiler(),
+        *c_compiler(),
         "-O2",
         f"-I{fmi_headers()}",
         "-o",

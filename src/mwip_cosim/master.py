@@ -579,8 +579,8 @@ def _run(
         status = inst.fmu._functions["fmi2ExitInitializationMode"](inst.component)
         if status > 1:
             raise CosimError(f"{inst.name}: fmi2ExitInitializationMode returned {_STATUS[status]}{_errors(log, inst)}")
-        # An FMU whose runtime cannot return fmi2Error here (pythonfmu's own) reports invalid
-        # parameters only through its log: an error message fails the run too.
+        # The master is generic: an FMU whose runtime cannot return fmi2Error here (pythonfmu's
+        # own, for one) reports invalid parameters only through its log; that fails the run too.
         if _errors(log, inst):
             raise CosimError(f"{inst.name}: initialization failed{_errors(log, inst)}")
     exchange(0, t0)

@@ -20,6 +20,9 @@
  *       N times: instantiate, initialize, one step, free.
  *   fmi_host reload FMU N
  *       N times: dlopen the binary, instantiate, step, free, dlclose.
+ *   fmi_host race PLANT CONTROLLER
+ *       Two threads open the two binaries, then instantiate them at the same moment (a barrier):
+ *       two copies of the runtime that both find no interpreter running; then a step of each.
  *   fmi_host calls PLANT N
  *       Cost of single calls on one instance: getReal of 4 outputs, setReal of 1 input, doStep,
  *       N of each; prints microseconds per call.
@@ -27,7 +30,7 @@
  * Every FMI status above Warning is printed as "status NAME = N"; the exit code is 0 when the
  * command ran to its end (the statuses are for the caller to judge), 1 on a usage or load error.
  */
-#define _POSIX_C_SOURCE 200809L
+#define _GNU_SOURCE /* pthread_barrier_t */
 #include <dlfcn.h>
 #include <math.h>
 #include <pthread.h>
@@ -266,6 +269,28 @@ static void* run_loop(void* arg) {
     return NULL;
 }
 
+typedef struct {
+    const char* dir;
+    pthread_barrier_t* barrier;
+    int status;
+} Racer;
+
+static void* race(void* arg) {
+    Racer* r = arg;
+    Fmu fmu = {0};
+    fmu_open(&fmu, r->dir);
+    pthread_barrier_wait(r->barrier);
+    fmi2Component c = instantiate(&fmu, "racer", 0);
+    r->status = fmu.setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
+    if (r->status <= fmi2Warning) r->status = fmu.enter(c);
+    if (r->status <= fmi2Warning) r->status = fmu.exit_init(c);
+    if (r->status <= fmi2Warning) r->status = fmu.do_step(c, 0.0, 1e-3, fmi2True);
+    fmu.free_instance(c);
+    fmu_close(&fmu);
+    free(fmu.xml);
+    return NULL;
+}
+
 static double now(void) {
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
@@ -283,7 +308,7 @@ static fmi2Component started(const Fmu* fmu, const char* name, int logging) {
 int main(int argc, char** argv) {
     setvbuf(stdout, NULL, _IOLBF, 0);
     if (argc < 3) {
-        fprintf(stderr, "usage: fmi_host loop|threads|init|step|cycles|reload|calls ... (see fmi_host.c)\n");
+        fprintf(stderr, "usage: fmi_host loop|threads|race|init|step|cycles|reload|calls ... (see fmi_host.c)\n");
         return 1;
     }
     const char* mode = argv[1];
@@ -310,6 +335,16 @@ int main(int argc, char** argv) {
         struct sigaction action;
         sigaction(SIGINT, NULL, &action);
         printf("sigint_action=%s\n", action.sa_handler == SIG_DFL ? "default" : "changed");
+        return 0;
+    }
+    if (strcmp(mode, "race") == 0 && argc >= 4) {
+        pthread_barrier_t barrier;
+        pthread_barrier_init(&barrier, NULL, 2);
+        Racer racers[2] = {{argv[2], &barrier, -1}, {argv[3], &barrier, -1}};
+        pthread_t threads[2];
+        for (int i = 0; i < 2; i++) pthread_create(&threads[i], NULL, race, &racers[i]);
+        for (int i = 0; i < 2; i++) pthread_join(threads[i], NULL);
+        printf("race: statuses %d %d\n", racers[0].status, racers[1].status);
         return 0;
     }
     Fmu fmu = {0};

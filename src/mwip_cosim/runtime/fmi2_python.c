@@ -6,7 +6,8 @@
  * -> get_real, ...), as pythonfmu's own runtime does, with these differences:
  *
  * - Status. The status of a call is what the method returns (None: OK; an int or Fmi2Status: that
- *   status; do_step's True/False: OK/Discard, pythonfmu's convention) combined with the highest
+ *   status; do_step's True/False: OK/Discard, pythonfmu's convention; False from any other method:
+ *   Error) combined with the highest
  *   status the slave logged during the call. A Python exception is fmi2Error, with its traceback in
  *   the log; the instance stays usable (fmi2Reset, fmi2FreeInstance) and nothing is released twice.
  * - Log. The slave's messages are forwarded after every call. Warnings and errors always reach the
@@ -15,7 +16,7 @@
  * - Speed. Bound methods are looked up once, at instantiation; arguments are built directly (no
  *   format strings); a call takes the GIL with the thread's own thread state (python_abi.c).
  * - Signals. SIGINT is held back during the long calls (initialization, doStep, FMU state,
- *   instantiate/reset/free; see hold_sigint in python_abi.h): in a Python host, Python's handler
+ *   instantiate/reset/free; see python_enter_held in python_abi.h): in a Python host, Python's handler
  *   would otherwise raise KeyboardInterrupt inside the slave, mid-step. Held back, it arrives when
  *   the call returns, in the host's own code. Get/Set calls are short and not held (holding costs
  *   two system calls).
@@ -81,7 +82,7 @@ static int category_enabled(const Instance* in, const char* category) {
     if (!in->logging_on) return 0;
     if (!in->categories) return 1;
     for (size_t i = 0; i < in->n_categories; i++)
-        if (category && strcmp(in->categories[i], category) == 0) return 1;
+        if (category && in->categories[i] && strcmp(in->categories[i], category) == 0) return 1;
     return 0;
 }
 
@@ -480,17 +481,20 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     in->module = copy(rf.module);
     in->class_name = copy(rf.class_name);
-    if (python_start(rf.libpython, error, sizeof error) != 0) {
+#ifdef __linux__
+    const char* recorded = rf.libpython; /* the build machine's: linux64 */
+#else
+    const char* recorded = NULL;
+#endif
+    if (python_start(recorded, error, sizeof error) != 0) {
         runtime_log(in, fmi2Error, "fmi2Instantiate: %s", error);
         free_instance(in);
         return NULL;
     }
-    hold_sigint();
-    PyGILState_STATE gil = python_enter();
+    PyGILState_STATE gil = python_enter_held();
     int failed = construct_slave(in);
     if (!failed) drain(in);
-    python_leave(gil);
-    release_sigint();
+    python_leave_held(gil);
     if (failed) {
         free_instance(in);
         return NULL;
@@ -503,12 +507,10 @@ void fmi2FreeInstance(fmi2Component c) {
     if (!in) return;
     /* After the host's interpreter has been finalized its objects are gone: nothing to release. */
     if (py.Py_IsInitialized()) {
-        hold_sigint();
-        PyGILState_STATE gil = python_enter();
+        PyGILState_STATE gil = python_enter_held();
         drain(in);
         release_slave(in);
-        python_leave(gil);
-        release_sigint();
+        python_leave_held(gil);
     }
     free_instance(in);
 }
@@ -538,8 +540,12 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     if (loggingOn && nCategories > 0 && categories) {
         in->categories = calloc(nCategories, sizeof(char*));
         if (!in->categories) return fmi2Error;
-        for (size_t i = 0; i < nCategories; i++) in->categories[i] = copy(categories[i] ? categories[i] : "");
         in->n_categories = nCategories;
+        for (size_t i = 0; i < nCategories; i++) {
+            in->categories[i] = copy(categories[i] ? categories[i] : "");
+            if (!in->categories[i]) in->n_categories = i; /* out of memory: the categories so far */
+            if (!in->categories[i]) break;
+        }
     }
     return fmi2OK;
 }
@@ -547,26 +553,27 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     BEGIN_CALL("fmi2SetupExperiment")
-    hold_sigint();
-    PyGILState_STATE gil = python_enter();
-    PyObject* args = py.PyTuple_New(3);
-    fmi2Status status = fmi2Error;
+    PyGILState_STATE gil = python_enter_held();
+    PyObject* start = py.PyFloat_FromDouble(startTime);
+    PyObject* stop = stopTimeDefined ? py.PyFloat_FromDouble(stopTime) : (py.Py_IncRef(py.None), py.None);
+    PyObject* tol = toleranceDefined ? py.PyFloat_FromDouble(tolerance) : (py.Py_IncRef(py.None), py.None);
+    PyObject* args = (start && stop && tol) ? py.PyTuple_New(3) : NULL;
+    PyObject* result = NULL;
     if (args) {
-        py.PyTuple_SetItem(args, 0, py.PyFloat_FromDouble(startTime));
-        PyObject* stop = stopTimeDefined ? py.PyFloat_FromDouble(stopTime) : (py.Py_IncRef(py.None), py.None);
-        PyObject* tol = toleranceDefined ? py.PyFloat_FromDouble(tolerance) : (py.Py_IncRef(py.None), py.None);
+        py.PyTuple_SetItem(args, 0, start); /* stolen */
         py.PyTuple_SetItem(args, 1, stop);
         py.PyTuple_SetItem(args, 2, tol);
-        PyObject* result = py.PyObject_CallObject(in->methods[M_SETUP_EXPERIMENT], args);
-        status = result ? returned_status(result, 0) : report_exception(in, "setup_experiment");
-        if (result) py.Py_DecRef(result);
+        result = py.PyObject_CallObject(in->methods[M_SETUP_EXPERIMENT], args);
         py.Py_DecRef(args);
     } else {
-        py.PyErr_Clear();
+        if (start) py.Py_DecRef(start);
+        if (stop) py.Py_DecRef(stop);
+        if (tol) py.Py_DecRef(tol);
     }
+    fmi2Status status = result ? returned_status(result, 0) : report_exception(in, "setup_experiment");
+    if (result) py.Py_DecRef(result);
     status = worst(status, drain(in));
-    python_leave(gil);
-    release_sigint();
+    python_leave_held(gil);
     in->last_successful_time = startTime;
     return status;
 }
@@ -574,11 +581,9 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 /* A method without arguments, SIGINT held back (initialization, terminate). */
 static fmi2Status call_plain(fmi2Component c, enum Method m, const char* call) {
     BEGIN_CALL(call)
-    hold_sigint();
-    PyGILState_STATE gil = python_enter();
+    PyGILState_STATE gil = python_enter_held();
     fmi2Status status = invoke(in, m, NULL, NULL, NULL, 0);
-    python_leave(gil);
-    release_sigint();
+    python_leave_held(gil);
     return status;
 }
 
@@ -599,14 +604,12 @@ fmi2Status fmi2Reset(fmi2Component c) {
         runtime_log(in, fmi2Error, "fmi2Reset: the Python interpreter has been finalized");
         return fmi2Error;
     }
-    hold_sigint();
-    PyGILState_STATE gil = python_enter();
+    PyGILState_STATE gil = python_enter_held();
     if (in->slave) drain(in);
     release_slave(in);
     int failed = construct_slave(in);
     fmi2Status status = failed ? fmi2Error : drain(in);
-    python_leave(gil);
-    release_sigint();
+    python_leave_held(gil);
     in->last_successful_time = 0.0;
     in->terminated = 0;
     return status;
@@ -749,8 +752,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
         runtime_log(in, fmi2Error, "fmi2GetFMUstate: *FMUstate is neither NULL nor a state of this FMU");
         return fmi2Error;
     }
-    hold_sigint();
-    PyGILState_STATE gil = python_enter();
+    PyGILState_STATE gil = python_enter_held();
     PyObject* state = NULL;
     fmi2Status status = invoke(in, M_GET_FMU_STATE, NULL, NULL, &state, 0);
     if (state) {
@@ -769,8 +771,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
     } else {
         status = worst(status, fmi2Error);
     }
-    python_leave(gil);
-    release_sigint();
+    python_leave_held(gil);
     return status;
 }
 
@@ -778,12 +779,10 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     BEGIN_CALL("fmi2SetFMUstate")
     StateBox* box = state_box(in, FMUstate, "fmi2SetFMUstate");
     if (!box) return fmi2Error;
-    hold_sigint();
-    PyGILState_STATE gil = python_enter();
+    PyGILState_STATE gil = python_enter_held();
     py.Py_IncRef(box->state);
     fmi2Status status = invoke(in, M_SET_FMU_STATE, box->state, NULL, NULL, 0);
-    python_leave(gil);
-    release_sigint();
+    python_leave_held(gil);
     return status;
 }
 
@@ -824,12 +823,10 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
     BEGIN_CALL("fmi2SerializedFMUstateSize")
     StateBox* box = state_box(in, FMUstate, "fmi2SerializedFMUstateSize");
     if (!box || !size) return fmi2Error;
-    hold_sigint();
-    PyGILState_STATE gil = python_enter();
+    PyGILState_STATE gil = python_enter_held();
     fmi2Status status = state_bytes(in, box);
     if (status < fmi2Error) *size = (size_t)py.PyBytes_Size(box->bytes);
-    python_leave(gil);
-    release_sigint();
+    python_leave_held(gil);
     return status;
 }
 
@@ -837,8 +834,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
     BEGIN_CALL("fmi2SerializeFMUstate")
     StateBox* box = state_box(in, FMUstate, "fmi2SerializeFMUstate");
     if (!box || !serializedState) return fmi2Error;
-    hold_sigint();
-    PyGILState_STATE gil = python_enter();
+    PyGILState_STATE gil = python_enter_held();
     fmi2Status status = state_bytes(in, box);
     if (status < fmi2Error) {
         size_t n = (size_t)py.PyBytes_Size(box->bytes);
@@ -850,8 +846,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
             memcpy(serializedState, py.PyBytes_AsString(box->bytes), n);
         }
     }
-    python_leave(gil);
-    release_sigint();
+    python_leave_held(gil);
     return status;
 }
 
@@ -859,8 +854,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
                                    fmi2FMUstate* FMUstate) {
     BEGIN_CALL("fmi2DeSerializeFMUstate")
     if (!FMUstate || (!serializedState && size)) return fmi2Error;
-    hold_sigint();
-    PyGILState_STATE gil = python_enter();
+    PyGILState_STATE gil = python_enter_held();
     PyObject* bytes = py.PyBytes_FromStringAndSize(serializedState, (py_ssize_t)size);
     PyObject* state = NULL;
     fmi2Status status = bytes ? invoke(in, M_STATE_FROM_BYTES, bytes, NULL, &state, 0)
@@ -878,8 +872,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     } else {
         status = worst(status, fmi2Error);
     }
-    python_leave(gil);
-    release_sigint();
+    python_leave_held(gil);
     return status;
 }
 
@@ -889,13 +882,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
     BEGIN_CALL("fmi2DoStep")
-    hold_sigint();
-    PyGILState_STATE gil = python_enter();
+    PyGILState_STATE gil = python_enter_held();
     PyObject* t = py.PyFloat_FromDouble(currentCommunicationPoint);
-    PyObject* h = py.PyFloat_FromDouble(communicationStepSize);
-    fmi2Status status = (t && h) ? invoke(in, M_DO_STEP, t, h, NULL, 1) : report_exception(in, "fmi2DoStep");
-    python_leave(gil);
-    release_sigint();
+    PyObject* h = t ? py.PyFloat_FromDouble(communicationStepSize) : NULL;
+    if (t && !h) py.Py_DecRef(t);
+    fmi2Status status = h ? invoke(in, M_DO_STEP, t, h, NULL, 1) : report_exception(in, "fmi2DoStep");
+    python_leave_held(gil);
     if (status <= fmi2Warning) {
         in->last_successful_time = currentCommunicationPoint + communicationStepSize;
     } else {

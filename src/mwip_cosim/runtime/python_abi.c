@@ -2,12 +2,17 @@
  * python_abi.c - one CPython interpreter for every FMU instance of the process.
  *
  * Which interpreter: the one the process already has (a Python host: fmpy, libcosimpy, our master),
- * found by name among the loaded libraries; otherwise (a C or C++ host) a libpython loaded here with
- * RTLD_GLOBAL, so that the standard library's compiled modules, which do not link libpython
+ * found by name in the process's global scope; otherwise (a C or C++ host) a libpython loaded here
+ * with RTLD_GLOBAL, so that the standard library's compiled modules, which do not link libpython
  * themselves, find its symbols, and started with Py_InitializeEx(0): no Python signal handlers in a
  * host that did not ask for them. It is never finalized: the host may still hold instances, and
  * other FMUs of the process share it; the operating system reclaims it at exit. Unloading this
  * library leaves the interpreter as it is (nothing here runs at unload).
+ *
+ * Every FMU's binary is its own copy of this library, with its own statics. What must be one per
+ * process is therefore kept where every copy finds it: the start is serialized by a lock named
+ * after the process id (a POSIX named semaphore, a Windows named mutex), and the SIGINT hold's
+ * state lives in the interpreter (a capsule in `sys`), changed only with the GIL held.
  *
  * Threads: an FMI host may call from any OS thread. A thread that Python already knows (a Python
  * thread of a Python host, or the thread that started the interpreter here) uses its own thread
@@ -34,8 +39,15 @@
 #endif
 #else
 #include <dlfcn.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <limits.h>
 #include <pthread.h>
+#include <semaphore.h>
 #include <signal.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#include <wchar.h>
 #define THREAD_LOCAL __thread
 #endif
 
@@ -45,14 +57,22 @@ static int start_status = 1; /* 1: not tried yet, 0: started, -1: failed (messag
 static char start_error[2048];
 static THREAD_LOCAL int thread_ready;
 
+/* -- platform: libraries and the process-wide start lock ---------------------------------------- */
+
 #ifdef _WIN32
-static SRWLOCK start_lock = SRWLOCK_INIT;
-#define LOCK() AcquireSRWLockExclusive(&start_lock)
-#define UNLOCK() ReleaseSRWLockExclusive(&start_lock)
+static SRWLOCK copy_lock = SRWLOCK_INIT;
+#define LOCK() AcquireSRWLockExclusive(&copy_lock)
+#define UNLOCK() ReleaseSRWLockExclusive(&copy_lock)
 typedef HMODULE Library;
+typedef HANDLE ProcessLock;
 static void* symbol(Library lib, const char* name) { return (void*)GetProcAddress(lib, name); }
-static Library open_library(const char* path) { return LoadLibraryA(path); }
-static const char* load_error(void) { return "LoadLibrary failed"; }
+/* A full path's dependencies (vcruntime140.dll ...) are searched beside it first. */
+static Library open_library(const char* path) { return LoadLibraryExA(path, NULL, LOAD_WITH_ALTERED_SEARCH_PATH); }
+static const char* load_error(void) {
+    static char text[64];
+    snprintf(text, sizeof text, "LoadLibrary failed, error %lu", (unsigned long)GetLastError());
+    return text;
+}
 
 /* A Python host has a pythonXY.dll loaded: the first module that exports Py_IsInitialized. */
 static Library loaded_python(void) {
@@ -65,11 +85,26 @@ static Library loaded_python(void) {
     }
     return NULL;
 }
+
+static ProcessLock process_lock(void) {
+    char name[64];
+    snprintf(name, sizeof name, "Local\\mwip-fmi2-python-%lu", (unsigned long)GetCurrentProcessId());
+    HANDLE mutex = CreateMutexA(NULL, FALSE, name);
+    if (mutex) WaitForSingleObject(mutex, INFINITE);
+    return mutex;
+}
+
+static void process_unlock(ProcessLock mutex) {
+    if (!mutex) return;
+    ReleaseMutex(mutex);
+    CloseHandle(mutex);
+}
 #else
-static pthread_mutex_t start_lock = PTHREAD_MUTEX_INITIALIZER;
-#define LOCK() pthread_mutex_lock(&start_lock)
-#define UNLOCK() pthread_mutex_unlock(&start_lock)
+static pthread_mutex_t copy_lock = PTHREAD_MUTEX_INITIALIZER;
+#define LOCK() pthread_mutex_lock(&copy_lock)
+#define UNLOCK() pthread_mutex_unlock(&copy_lock)
 typedef void* Library;
+typedef sem_t* ProcessLock;
 static void* symbol(Library lib, const char* name) { return dlsym(lib, name); }
 /* RTLD_GLOBAL also promotes a libpython that some other library loaded RTLD_LOCAL. */
 static Library open_library(const char* path) { return dlopen(path, RTLD_NOW | RTLD_GLOBAL); }
@@ -77,6 +112,7 @@ static const char* load_error(void) {
     const char* e = dlerror();
     return e ? e : "dlopen failed";
 }
+
 /* The process's global scope (the program and every RTLD_GLOBAL library), if it has an
  * interpreter. Not RTLD_DEFAULT: on glibc that is NULL, the "not found" of this function. */
 static Library loaded_python(void) {
@@ -84,6 +120,30 @@ static Library loaded_python(void) {
     if (global && dlsym(global, "Py_IsInitialized")) return global;
     if (global) dlclose(global);
     return NULL;
+}
+
+static void lock_name(char* name, size_t size) { snprintf(name, size, "/mwip-py-%ld", (long)getpid()); }
+
+/* Two FMU binaries instantiated at once from two threads must not both start an interpreter. The
+ * semaphore is unlinked once the start is done: a copy that creates a new one later finds the
+ * interpreter running. Without named semaphores (no /dev/shm), only this copy's lock serializes. */
+static ProcessLock process_lock(void) {
+    char name[64];
+    lock_name(name, sizeof name);
+    sem_t* sem = sem_open(name, O_CREAT, 0600, 1);
+    if (sem == SEM_FAILED) return NULL;
+    while (sem_wait(sem) != 0 && errno == EINTR) {
+    }
+    return sem;
+}
+
+static void process_unlock(ProcessLock sem) {
+    if (!sem) return;
+    char name[64];
+    lock_name(name, sizeof name);
+    sem_unlink(name);
+    sem_post(sem);
+    sem_close(sem);
 }
 #endif
 
@@ -139,70 +199,69 @@ static int resolve(Library lib, char* missing, size_t size) {
 }
 
 #ifndef _WIN32
-#include <limits.h>
-#include <sys/stat.h>
-#include <wchar.h>
-
-static int is_file(const char* path) {
+static int is_dir(const char* path) {
     struct stat st;
-    return stat(path, &st) == 0 && S_ISREG(st.st_mode);
+    return stat(path, &st) == 0 && S_ISDIR(st.st_mode);
 }
 
 /*
- * The home (prefix) of the libpython just loaded, for an interpreter started here: the directory
- * above the first lib/python3.X/os.py found going up from the library's own directory. Without it
- * CPython derives its prefix from the `python3` first on PATH (its getpath), which may be another
- * installation or a virtual environment: another standard library, or none. PYTHONHOME, if set,
- * wins (Python reads it). Returns 0 with `home` set, 1 if PYTHONHOME is set, -1 if not found.
+ * The home (prefix) of the libpython just loaded, for an interpreter started here. Without one,
+ * CPython derives its prefix from the `python3` first on PATH (its getpath): another installation
+ * or a virtual environment, another standard library or none. The library's own directory and the
+ * two above it are searched for pythonX.Y/ holding os.py and lib-dynload/ (lib, lib64, Debian's
+ * multiarch lib/<triplet>); the home is the directory above that. Returns 1 with `home` set, 0 to
+ * leave CPython's own search (PYTHONHOME set, or no standard library found beside the library).
  */
-static int find_home(Library lib, char* home, size_t size, char* error, size_t esize) {
-    if (getenv("PYTHONHOME") && getenv("PYTHONHOME")[0]) return 1;
+static int find_home(Library lib, char* home, size_t size) {
+    if (getenv("PYTHONHOME") && getenv("PYTHONHOME")[0]) return 0;
     const char* (*get_version)(void) = (const char* (*)(void))symbol(lib, "Py_GetVersion");
     int major = 0, minor = 0;
-    if (!get_version || sscanf(get_version(), "%d.%d", &major, &minor) != 2) {
-        snprintf(error, esize, "cannot read the version of the Python library");
-        return -1;
-    }
     Dl_info info;
     char dir[PATH_MAX], probe[PATH_MAX + 64];
-    if (!dladdr((void*)py.Py_InitializeEx, &info) || !info.dli_fname || !realpath(info.dli_fname, dir)) {
-        snprintf(error, esize, "cannot locate the Python %d.%d library file", major, minor);
-        return -1;
-    }
-    char library[PATH_MAX];
-    snprintf(library, sizeof library, "%s", dir);
-    for (char* slash = strrchr(dir, '/'); slash; slash = strrchr(dir, '/')) {
-        *slash = '\0'; /* dir: one level up */
-        snprintf(probe, sizeof probe, "%s/lib/python%d.%d/os.py", dir, major, minor);
-        if (is_file(probe)) {
-            snprintf(home, size, "%s", dir[0] ? dir : "/");
-            return 0;
+    if (!get_version || sscanf(get_version(), "%d.%d", &major, &minor) != 2) return 0;
+    if (!dladdr((void*)py.Py_InitializeEx, &info) || !info.dli_fname || !realpath(info.dli_fname, dir)) return 0;
+    for (int level = 0; level < 3; level++) {
+        char* slash = strrchr(dir, '/');
+        if (!slash || slash == dir) return 0;
+        *slash = '\0'; /* dir: the library's directory, then one level up */
+        snprintf(probe, sizeof probe, "%s/python%d.%d/lib-dynload", dir, major, minor);
+        if (is_dir(probe)) {
+            snprintf(probe, sizeof probe, "%s/python%d.%d/os.py", dir, major, minor);
+            struct stat st;
+            if (stat(probe, &st) == 0) {
+                slash = strrchr(dir, '/');
+                if (!slash) return 0;
+                *slash = '\0';
+                snprintf(home, size, "%s", dir[0] ? dir : "/");
+                return 1;
+            }
         }
     }
-    snprintf(error, esize,
-             "cannot find the standard library of %s (no lib/python%d.%d/os.py in a directory above it); set "
-             "PYTHONHOME to its prefix",
-             library, major, minor);
-    return -1;
+    return 0;
 }
 #endif
 
+/* Load (if needed) and resolve; with the process-wide lock held. */
 static int start_locked(const char* recorded) {
     char missing[1024], name[64], tried[1536] = "";
     Library lib = loaded_python();
     const char* source = "the process";
     if (!lib) {
-        const char* candidates[2] = {getenv("MWIP_LIBPYTHON"), recorded};
-        const char* labels[2] = {"MWIP_LIBPYTHON", "the library recorded at build time"};
-        for (int i = 0; i < 2 && !lib; i++) {
-            if (!candidates[i] || !candidates[i][0]) continue;
-            lib = open_library(candidates[i]);
-            if (lib) {
-                source = candidates[i];
-            } else {
-                size_t used = strlen(tried);
-                snprintf(tried + used, sizeof tried - used, " %s %s: %s;", labels[i], candidates[i], load_error());
+        const char* chosen = getenv("MWIP_LIBPYTHON");
+        if (chosen && chosen[0]) {
+            /* An explicit choice: used, or the start fails with why (no silent fallback). */
+            lib = open_library(chosen);
+            if (!lib) {
+                snprintf(start_error, sizeof start_error, "MWIP_LIBPYTHON=%s cannot be loaded: %s", chosen,
+                         load_error());
+                return -1;
             }
+            source = chosen;
+        }
+        if (!lib && recorded && recorded[0]) {
+            lib = open_library(recorded);
+            if (lib) source = recorded;
+            else snprintf(tried, sizeof tried, " the library recorded at build time, %s: %s;", recorded, load_error());
         }
         for (int i = 0; !lib && search_name(i, name, sizeof name); i++) {
             lib = open_library(name);
@@ -226,17 +285,10 @@ static int start_locked(const char* recorded) {
         /* On Windows CPython finds its home from its DLL's location by itself. */
         static char home[PATH_MAX];
         static wchar_t* whome;
-        int found = find_home(lib, home, sizeof home, start_error, sizeof start_error);
-        if (found < 0) return -1;
-        if (found == 0) {
+        if (find_home(lib, home, sizeof home)) {
             void (*set_home)(const wchar_t*) = (void (*)(const wchar_t*))symbol(lib, "Py_SetPythonHome");
             wchar_t* (*decode)(const char*, size_t*) = (wchar_t * (*)(const char*, size_t*)) symbol(lib, "Py_DecodeLocale");
-            if (!set_home || !decode || !(whome = decode(home, NULL))) {
-                snprintf(start_error, sizeof start_error,
-                         "%s has no Py_SetPythonHome/Py_DecodeLocale: set PYTHONHOME=%s", source, home);
-                return -1;
-            }
-            set_home(whome); /* kept for the interpreter's life, as the API requires */
+            if (set_home && decode && (whome = decode(home, NULL))) set_home(whome); /* kept: the API requires it */
         }
 #endif
         py.Py_InitializeEx(0);
@@ -253,7 +305,11 @@ static int start_locked(const char* recorded) {
 
 int python_start(const char* recorded, char* error, size_t size) {
     LOCK();
-    if (start_status == 1) start_status = start_locked(recorded);
+    if (start_status == 1) {
+        ProcessLock lock = process_lock();
+        start_status = start_locked(recorded);
+        process_unlock(lock);
+    }
     UNLOCK();
     if (start_status != 0 && error) snprintf(error, size, "%s", start_error);
     return start_status;
@@ -274,67 +330,92 @@ PyGILState_STATE python_enter(void) {
 
 void python_leave(PyGILState_STATE state) { py.PyGILState_Release(state); }
 
+/* -- SIGINT held back during long calls --------------------------------------------------------- */
+
 #ifndef _WIN32
-static pthread_mutex_t sigint_lock = PTHREAD_MUTEX_INITIALIZER;
-static int sigint_depth;     /* calls of this library inside a hold */
-static int sigint_installed; /* this library's recorder is the process's SIGINT action */
-static struct sigaction sigint_saved;
-static volatile sig_atomic_t sigint_pending;
+/* One per process, in a capsule `sys._mwip_fmi2_sigint` (never freed), changed with the GIL held. */
+typedef struct {
+    int depth;                       /* long calls in progress, of every copy */
+    struct sigaction saved;          /* the host's action, while a recorder is installed */
+    volatile sig_atomic_t pending;   /* SIGINT came during the hold */
+    void* pinned;                    /* the installing copy, kept loaded while its recorder is */
+} SigintHold;
 
-static void record_sigint(int signum, siginfo_t* info, void* context) {
-    (void)signum, (void)info, (void)context;
-    sigint_pending = 1;
+#define SIGINT_CAPSULE "_mwip_fmi2_sigint"
+
+static SigintHold* sigint_hold; /* this copy's pointer to the process's one (looked up once) */
+
+static void record_sigint(int signum) {
+    (void)signum;
+    if (sigint_hold) sigint_hold->pending = 1;
 }
 
-/* The recorder's action. Every FMU's binary is a copy of this library, with its own statics; the
- * mask {SIGINT, SIGURG} marks a recorder of any copy, so that a copy finding another's installed
- * (two FMUs stepping in two threads) leaves it alone instead of saving it as the host's action. */
-static struct sigaction recorder_action(void) {
-    struct sigaction a;
-    memset(&a, 0, sizeof a);
-    a.sa_sigaction = record_sigint;
-    sigemptyset(&a.sa_mask);
-    sigaddset(&a.sa_mask, SIGINT);
-    sigaddset(&a.sa_mask, SIGURG);
-    a.sa_flags = SA_SIGINFO | SA_RESTART;
-    return a;
-}
-
-static int is_recorder(const struct sigaction* a) {
-    return (a->sa_flags & SA_SIGINFO) && sigismember(&a->sa_mask, SIGURG) == 1 &&
-           sigismember(&a->sa_mask, SIGINT) == 1 && sigismember(&a->sa_mask, SIGTERM) == 0;
-}
-
-void hold_sigint(void) {
-    pthread_mutex_lock(&sigint_lock);
-    if (sigint_depth++ == 0) {
-        struct sigaction recorder = recorder_action(), previous;
-        sigaction(SIGINT, &recorder, &previous);
-        if (is_recorder(&previous)) {
-            sigaction(SIGINT, &previous, NULL); /* another copy's hold: it records, it restores */
-        } else {
-            sigint_saved = previous;
-            sigint_installed = 1;
+static SigintHold* shared_hold(void) {
+    if (sigint_hold) return sigint_hold;
+    PyObject* capsule = py.PySys_GetObject(SIGINT_CAPSULE); /* borrowed */
+    SigintHold* hold = capsule ? py.PyCapsule_GetPointer(capsule, SIGINT_CAPSULE) : NULL;
+    if (!hold) {
+        py.PyErr_Clear();
+        hold = calloc(1, sizeof *hold);
+        capsule = hold ? py.PyCapsule_New(hold, SIGINT_CAPSULE, NULL) : NULL;
+        if (!capsule || py.PySys_SetObject(SIGINT_CAPSULE, capsule) < 0) {
+            py.PyErr_Clear();
+            if (capsule) py.Py_DecRef(capsule);
+            free(hold);
+            return NULL;
         }
+        py.Py_DecRef(capsule);
     }
-    pthread_mutex_unlock(&sigint_lock);
+    sigint_hold = hold;
+    return hold;
 }
 
-void release_sigint(void) {
-    int deliver = 0;
-    pthread_mutex_lock(&sigint_lock);
-    if (--sigint_depth == 0 && sigint_installed) {
-        struct sigaction current;
-        sigaction(SIGINT, &sigint_saved, &current);
-        if (current.sa_sigaction != record_sigint) sigaction(SIGINT, &current, NULL); /* not ours any more */
-        sigint_installed = 0;
-        deliver = sigint_pending;
-        sigint_pending = 0;
-    }
-    pthread_mutex_unlock(&sigint_lock);
-    if (deliver) raise(SIGINT); /* now the host's handler: Python's raises KeyboardInterrupt in the host */
+static void hold_sigint(void) {
+    SigintHold* hold = shared_hold();
+    if (!hold || hold->depth++ > 0) return;
+    struct sigaction recorder;
+    memset(&recorder, 0, sizeof recorder);
+    recorder.sa_handler = record_sigint;
+    sigemptyset(&recorder.sa_mask);
+    recorder.sa_flags = SA_RESTART;
+    hold->pending = 0;
+    sigaction(SIGINT, &recorder, &hold->saved);
+    /* This copy's code is the action now: it must stay mapped until the host's is back, even if
+     * the host unloads this FMU while another FMU's call is still in progress. */
+    Dl_info info;
+    hold->pinned = dladdr((void*)record_sigint, &info) && info.dli_fname
+                       ? dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD)
+                       : NULL;
+}
+
+/* Returns 1 if SIGINT came during the hold (to be raised once the GIL is released). */
+static int release_sigint(void) {
+    SigintHold* hold = sigint_hold;
+    if (!hold || --hold->depth > 0) return 0;
+    sigaction(SIGINT, &hold->saved, NULL);
+    int deliver = hold->pending;
+    hold->pending = 0;
+    if (hold->pinned) dlclose(hold->pinned);
+    hold->pinned = NULL;
+    return deliver;
 }
 #else
-void hold_sigint(void) {}
-void release_sigint(void) {}
+static void hold_sigint(void) {}
+static int release_sigint(void) { return 0; }
 #endif
+
+PyGILState_STATE python_enter_held(void) {
+    PyGILState_STATE state = python_enter();
+    hold_sigint();
+    return state;
+}
+
+void python_leave_held(PyGILState_STATE state) {
+    int deliver = release_sigint();
+    python_leave(state);
+#ifndef _WIN32
+    if (deliver) raise(SIGINT); /* the host's action again: Python's raises KeyboardInterrupt in the host */
+#else
+    (void)deliver;
+#endif
+}

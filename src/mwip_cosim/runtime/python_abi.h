@@ -64,6 +64,9 @@ typedef int PyGILState_STATE;        /* an enum in CPython: PyGILState_LOCKED = 
     X(py_ssize_t, PyBytes_Size, (PyObject*))                                        \
     X(PyObject*, PyBytes_FromStringAndSize, (const char*, py_ssize_t))              \
     X(PyObject*, PySys_GetObject, (const char*))                                    \
+    X(int, PySys_SetObject, (const char*, PyObject*))                               \
+    X(PyObject*, PyCapsule_New, (void*, const char*, void (*)(PyObject*)))          \
+    X(void*, PyCapsule_GetPointer, (PyObject*, const char*))                        \
     X(PyObject*, PyErr_Occurred, (void))                                            \
     X(void, PyErr_Fetch, (PyObject**, PyObject**, PyObject**))                      \
     X(void, PyErr_NormalizeException, (PyObject**, PyObject**, PyObject**))         \
@@ -97,13 +100,16 @@ PyGILState_STATE python_enter(void);
 void python_leave(PyGILState_STATE state);
 
 /*
- * SIGINT held back for the duration of a long call (no-op on Windows): while any thread is inside
- * one, the process's SIGINT action is a recorder; the last call to leave restores the host's action
- * and, if SIGINT came meanwhile, raises it again in the leaving thread. A signal mask would not
- * do: a process-directed signal goes to any thread that does not block it (a Python host has
- * others, e.g. numpy's OpenBLAS workers), and Python's handler would then interrupt the slave.
+ * python_enter() for a long call, with SIGINT held back until python_leave_held() (no-op on
+ * Windows). While any thread of the process is inside one, the process's SIGINT action records the
+ * signal; the last call to leave restores the host's action and, if SIGINT came meanwhile, raises
+ * it again in the leaving thread, after releasing the GIL. The hold's state is one per process
+ * (in the interpreter, changed with the GIL held), shared by every FMU binary. A thread's signal
+ * mask would not do: a process-directed signal goes to any thread that does not block it (a
+ * Python host has others, e.g. numpy's OpenBLAS workers), and Python's handler would then
+ * interrupt the slave.
  */
-void hold_sigint(void);
-void release_sigint(void);
+PyGILState_STATE python_enter_held(void);
+void python_leave_held(PyGILState_STATE state);
 
 #endif
