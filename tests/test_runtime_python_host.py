@@ -92,3 +92,30 @@ def test_libcosim_worker_threads_run_the_fmus_as_its_calling_thread_does(fmus):
     ]
     assert np.array_equal(runs[0]["plant.theta_b"], runs[1]["plant.theta_b"])
     assert abs(runs[1]["plant.theta_b"][-1]) < abs(runs[1]["plant.theta_b"][0])
+
+
+def test_an_fmu_state_handle_is_overwritten_in_place_and_restores(fmus, open_fmu):
+    """fmi2GetFMUstate with a non-NULL *FMUstate updates that state (FMI 2.0, 2.1.8); restore and free."""
+    import ctypes
+
+    fmu = open_fmu(fmus / "MwipPlant.fmu")
+    fmu.start()
+    f, c = fmu.fmu._functions, fmu.fmu.component
+    state = ctypes.c_void_p()
+    assert f["fmi2GetFMUstate"](c, ctypes.byref(state)) == 0 and state.value
+    first = state.value
+    for k in range(50):
+        fmu.step(k * 1e-3, 1e-3)
+    saved = fmu.get("theta_b", "omega_b")
+    assert f["fmi2GetFMUstate"](c, ctypes.byref(state)) == 0 and state.value == first  # the same handle
+    size = ctypes.c_size_t()
+    assert f["fmi2SerializedFMUstateSize"](c, state, ctypes.byref(size)) == 0 and size.value > 0
+    small = (ctypes.c_char * (size.value - 1))()
+    assert f["fmi2SerializeFMUstate"](c, state, small, size.value - 1) == 3  # too small: fmi2Error
+    for k in range(50, 80):
+        fmu.step(k * 1e-3, 1e-3)
+    assert fmu.get("theta_b", "omega_b") != saved
+    assert f["fmi2SetFMUstate"](c, state) == 0
+    assert fmu.get("theta_b", "omega_b") == saved
+    assert f["fmi2FreeFMUstate"](c, ctypes.byref(state)) == 0 and not state.value
+    assert f["fmi2SetFMUstate"](c, state) == 3  # a freed (NULL) state is refused
