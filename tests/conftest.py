@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import os
 import shutil
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
+
+from mwip_cosim.build import unpack_fmu as unpack
 
 settings.register_profile("ci", max_examples=200, deadline=None, derandomize=True, database=None, print_blob=True)
 settings.register_profile(
@@ -61,24 +62,11 @@ def c_host(tmp_path_factory) -> Path:
     return compile_c_host(tmp_path_factory.mktemp("c_host") / "fmi_host")
 
 
-def unpack(fmu: Path, out: Path) -> Path:
-    """Unpack an FMU into ``out/<stem>`` (what a C host is given) and return that directory."""
-    target = out / fmu.stem
-    with zipfile.ZipFile(fmu) as zf:
-        zf.extractall(target)
-    return target
-
-
 @pytest.fixture(scope="session")
 def unpacked(fmus, tmp_path_factory) -> dict[str, Path]:
     """Every project FMU unpacked once: model identifier to directory."""
     out = tmp_path_factory.mktemp("unpacked")
     return {fmu.stem: unpack(fmu, out) for fmu in sorted(fmus.glob("*.fmu"))}
-
-
-def c_host_env() -> dict[str, str]:
-    """The environment of a C host process: PATH only (no LD_PRELOAD, no Python variables)."""
-    return {"PATH": os.environ["PATH"]}
 
 
 class FmuHandle:

@@ -48,7 +48,6 @@ import sys
 import tempfile
 import textwrap
 import time
-import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -225,14 +224,14 @@ def run_life(index: int, command: list[str], env: dict[str, str], kind: str, tim
 
 def unpack_fmus(fmus: Path, out: Path) -> dict[str, Path]:
     """Unpack the campaign's FMUs (:data:`MODELS`) of ``fmus`` into ``out``: model to directory."""
+    from mwip_cosim.build import unpack_fmu
+
     dirs = {}
     for model in MODELS:
         fmu = fmus / f"{model}.fmu"
         if not fmu.is_file():
             raise FileNotFoundError(f"{fmu} not found (build the FMUs: python build_fmus.py --out {fmus})")
-        dirs[model] = out / model
-        with zipfile.ZipFile(fmu) as zf:
-            zf.extractall(dirs[model])
+        dirs[model] = unpack_fmu(fmu, out)
     return dirs
 
 

@@ -12,13 +12,11 @@ from mwip_cosim.bench import (
     GOALS,
     RUNTIMES,
     STOCK_EXIT_ABORTS,
-    build_stock_fmus,
-    build_trivial_fmus,
     c_host_bench,
+    c_host_fmus,
     run_bench,
     run_c_host,
 )
-from mwip_cosim.scenario import closed_loop_fmus
 
 pytestmark = pytest.mark.integration
 
@@ -64,19 +62,8 @@ def test_bench_measures_every_master_and_writes_its_report(fmus, tmp_path):
 
 def test_c_host_late_errors_of_both_runtimes_agree(fmus, tmp_path):
     """Past 5 s (where the late error starts), our runtime and the stock one compute the same loop."""
-    trivial = build_trivial_fmus(tmp_path / "trivial")
-    stock_trivial = build_trivial_fmus(tmp_path / "stock" / "trivial", stock=True)
-    stock = build_stock_fmus(tmp_path / "stock")
-    ours = closed_loop_fmus(fmus)
     section = c_host_bench(
-        {
-            "ours": {"trivial": trivial["plant"], "plant": ours["plant"], "controller": ours["controller"]},
-            "stock": {
-                "trivial": stock_trivial["plant"],
-                "plant": stock["MwipPlant"],
-                "controller": stock["TsmcNdoController"],
-            },
-        },
+        c_host_fmus(fmus, tmp_path / "built"),
         tmp_path / "c_host",
         repeats=1,
         stop_time=6.0,

@@ -11,7 +11,9 @@ import shutil
 import subprocess
 
 import pytest
-from conftest import c_host_env, unpack
+
+from mwip_cosim.build import c_host_env
+from mwip_cosim.build import unpack_fmu as unpack
 
 pytestmark = pytest.mark.integration
 

@@ -12,7 +12,9 @@ import subprocess
 
 import numpy as np
 import pytest
-from conftest import c_host_env, unpack
+
+from mwip_cosim.build import c_host_env
+from mwip_cosim.build import unpack_fmu as unpack
 
 pytestmark = pytest.mark.integration
 

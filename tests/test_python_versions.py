@@ -24,7 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from conftest import c_host_env
+
+from mwip_cosim.build import c_host_env
 
 pytestmark = pytest.mark.integration
 

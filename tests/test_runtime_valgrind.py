@@ -24,7 +24,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import c_host_env, unpack
+
+from mwip_cosim.build import c_host_env
+from mwip_cosim.build import unpack_fmu as unpack
 
 VALGRIND = shutil.which("valgrind")
 pytestmark = [pytest.mark.integration, pytest.mark.skipif(VALGRIND is None, reason="needs valgrind")]

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import ctypes
 import json
-import os
 import re
 import shutil
 import statistics
@@ -35,7 +34,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -276,38 +274,6 @@ def _median(run: Callable[[], float], repeats: int) -> tuple[float, list[float]]
     return statistics.median(times), times
 
 
-def _unpack(fmu: Path, out: Path) -> Path:
-    """Unpack an FMU into ``out/<stem>``: what a C host is given."""
-    target = out / fmu.stem
-    with zipfile.ZipFile(fmu) as zf:
-        zf.extractall(target)
-    return target
-
-
-def c_host_env(stock: bool) -> dict[str, str]:
-    """The environment of an ``fmi_host`` process: PATH only; for the stock runtime, libpython preloaded.
-
-    Parameters
-    ----------
-    stock : bool
-        The FMUs carry pythonfmu 0.7's stock binary, which does not link libpython.
-
-    Returns
-    -------
-    dict of str to str
-        The environment.
-    """
-    from .build import build_libpython
-
-    env = {"PATH": os.environ.get("PATH", "")}
-    if stock:
-        libpython = build_libpython()
-        if not libpython:
-            raise RuntimeError(f"the stock runtime needs a shared libpython to preload; {sys.executable} has none")
-        env["LD_PRELOAD"] = libpython
-    return env
-
-
 #: Exit statuses of a stock-runtime run that are recorded, not fatal, when its output is complete: the
 #: stock runtime may abort at process exit (heap corruption in its library destructor), after the work.
 STOCK_EXIT_ABORTS = (-6, 134)
@@ -323,7 +289,7 @@ def run_c_host(exe: Path, args: list[str], stock: bool, keys: tuple[str, ...]) -
     args : list of str
         Its command and arguments (``calls PLANT N``, ``loop PLANT CONTROLLER STOP STEP``).
     stock : bool
-        The FMUs carry the stock runtime (see :func:`c_host_env`).
+        The FMUs carry the stock runtime, which needs libpython preloaded (:func:`~.build.c_host_env`).
     keys : tuple of str
         The results the output must hold.
 
@@ -337,7 +303,11 @@ def run_c_host(exe: Path, args: list[str], stock: bool, keys: tuple[str, ...]) -
     RuntimeError
         If the output lacks a key, a loop failed, or the exit status is another one.
     """
-    p = subprocess.run([str(exe), *args], capture_output=True, text=True, env=c_host_env(stock), check=False)
+    from .build import c_host_env
+
+    p = subprocess.run(
+        [str(exe), *args], capture_output=True, text=True, env=c_host_env(preload_libpython=stock), check=False
+    )
     values = {k: float(v) for k, v in re.findall(r"\b(\w+)=(\S+)", p.stdout) if k in keys}
     ok = p.returncode == 0 or (stock and p.returncode in STOCK_EXIT_ABORTS)
     if not ok or set(values) != set(keys) or values.get("failed", 0.0) != 0.0:
@@ -345,6 +315,39 @@ def run_c_host(exe: Path, args: list[str], stock: bool, keys: tuple[str, ...]) -
         runtime = "stock runtime" if stock else "our runtime"
         raise RuntimeError(f"fmi_host {args[0]} ({runtime}) exited with {p.returncode}: {tail}")
     return values, p.returncode
+
+
+def c_host_fmus(fmus_dir: Path, work: Path, trivial_plant: Path | None = None) -> dict[str, dict[str, Path]]:
+    """The FMUs of :func:`c_host_bench`: ours from ``fmus_dir``, and the stock-runtime ones built into ``work``.
+
+    Parameters
+    ----------
+    fmus_dir : pathlib.Path
+        Directory of our built FMUs.
+    work : pathlib.Path
+        Directory for the FMUs built here (the stock ones, and our trivial plant if not given).
+    trivial_plant : pathlib.Path, optional
+        Our trivial plant, if already built (:func:`build_trivial_fmus`).
+
+    Returns
+    -------
+    dict
+        Per runtime (``"ours"``, ``"stock"``): the FMUs ``trivial``, ``plant`` and ``controller``.
+    """
+    project = closed_loop_fmus(fmus_dir)
+    stock = build_stock_fmus(work)
+    return {
+        "ours": {
+            "trivial": trivial_plant or build_trivial_fmus(work / "trivial")["plant"],
+            "plant": project["plant"],
+            "controller": project["controller"],
+        },
+        "stock": {
+            "trivial": build_trivial_fmus(work / "trivial_stock", stock=True)["plant"],
+            "plant": stock["MwipPlant"],
+            "controller": stock["TsmcNdoController"],
+        },
+    }
 
 
 def _relative_difference(a: float, b: float) -> float:
@@ -393,12 +396,12 @@ def c_host_bench(
         ``calls`` and ``loop`` per runtime, with the runs and their exit statuses; the relative
         differences of the two runtimes' late errors and final angles.
     """
-    from .build import compile_c_host
+    from .build import compile_c_host, unpack_fmu
 
     say = progress or (lambda line: None)
     work.mkdir(parents=True, exist_ok=True)
     exe = compile_c_host(work / "fmi_host")
-    dirs = {k: {role: _unpack(f, work / k / role) for role, f in fmus[k].items()} for k, _ in RUNTIMES}
+    dirs = {k: {role: unpack_fmu(f, work / k / role) for role, f in fmus[k].items()} for k, _ in RUNTIMES}
     call_keys = tuple(k for k, _ in C_HOST_CALLS)
     loop_keys = ("late_max_abs_theta_b", "theta_b_end", "failed", "wall_s")
     runs: dict[tuple[str, str], list] = {(k, what): [] for k, _ in RUNTIMES for what in ("calls", "loop")}
@@ -517,9 +520,6 @@ def run_bench(
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         trivial = build_trivial_fmus(tmp / "trivial")
-        # The stock runtime's FMUs, for the C host's comparison only (this folder, never shipped).
-        stock_trivial = build_trivial_fmus(tmp / "stock" / "trivial", stock=True)
-        stock = build_stock_fmus(tmp / "stock")
         ssp = export_ssp(fmus_dir, tmp / "loop.ssp", stop_time=stop_time, step=step)
         record("mwip-cosim", lambda: simulate_closed_loop(fmus_dir, stop_time=stop_time, step=step).wall_time)
         record("raw ctypes loop, same FMUs", lambda: raw_loop(closed_loop_fmus(fmus_dir), stop_time, step))
@@ -536,16 +536,9 @@ def run_bench(
             ],
         )
         record("in-process loop, no FMI", lambda: _timed(lambda: simulate_inprocess(step, stop_time)))
-        project = closed_loop_fmus(fmus_dir)
         c_host = c_host_bench(
-            {
-                "ours": {"trivial": trivial["plant"], "plant": project["plant"], "controller": project["controller"]},
-                "stock": {
-                    "trivial": stock_trivial["plant"],
-                    "plant": stock["MwipPlant"],
-                    "controller": stock["TsmcNdoController"],
-                },
-            },
+            # The stock runtime's FMUs, for the C host's comparison only (this folder, never shipped).
+            c_host_fmus(fmus_dir, tmp / "stock", trivial["plant"]),
             tmp / "c_host",
             repeats,
             stop_time,

@@ -70,6 +70,12 @@ RUNTIME_DIR = Path(__file__).resolve().parent / "runtime"
 RUNTIME_SOURCES = tuple(sorted(RUNTIME_DIR.glob("*.c")))
 RUNTIME_HEADERS = tuple(sorted(RUNTIME_DIR.glob("*.h")))
 
+#: Compiler flags of the runtime on every platform (linux64 adds -fPIC; the cross builds strip).
+RUNTIME_CFLAGS = ("-shared", "-O2", "-std=c99", "-D_GNU_SOURCE", "-fvisibility=hidden")
+
+#: The runtime library's file extension per FMI platform.
+LIBRARY_EXTENSIONS = {"linux64": "so", "win64": "dll", "darwin64": "dylib"}
+
 #: What the runtime reads at fmi2Instantiate (module, class, GUID, libpython), in ``resources/``.
 RUNTIME_FILE = "runtime.txt"
 
@@ -186,12 +192,8 @@ def compile_runtime(out: Path) -> Path:
     target = out / "runtime.so"
     command = [
         *c_compiler(),
-        "-shared",
+        *RUNTIME_CFLAGS,
         "-fPIC",
-        "-O2",
-        "-std=c99",
-        "-D_GNU_SOURCE",
-        "-fvisibility=hidden",
         f"-I{fmi_headers()}",
         "-o",
         str(target),
@@ -240,6 +242,55 @@ def compile_c_host(exe: Path) -> Path:
     return exe
 
 
+def unpack_fmu(fmu: Path, out: Path) -> Path:
+    """Unpack an FMU into ``out/<stem>``, what a C host is given, and return that directory.
+
+    Parameters
+    ----------
+    fmu : pathlib.Path
+        The FMU file.
+    out : pathlib.Path
+        The parent directory.
+
+    Returns
+    -------
+    pathlib.Path
+        The unpacked FMU.
+    """
+    target = Path(out) / Path(fmu).stem
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(target)
+    return target
+
+
+def c_host_env(preload_libpython: bool = False) -> dict[str, str]:
+    """The environment of a C host process: PATH only (no Python variables, no LD_PRELOAD).
+
+    Parameters
+    ----------
+    preload_libpython : bool, optional
+        Preload the build interpreter's libpython, as FMUs with pythonfmu 0.7's stock binary need
+        (the bench's comparison); ours do not.
+
+    Returns
+    -------
+    dict of str to str
+        The environment.
+
+    Raises
+    ------
+    BuildError
+        If a preload is asked for and this interpreter has no shared libpython.
+    """
+    env = {"PATH": os.environ.get("PATH", "")}
+    if preload_libpython:
+        libpython = build_libpython()
+        if not libpython:
+            raise BuildError(f"the stock runtime needs a shared libpython to preload; {sys.executable} has none")
+        env["LD_PRELOAD"] = libpython
+    return env
+
+
 def build_libpython() -> str:
     """The shared libpython of the build interpreter: what a host without Python loads (or "").
 
@@ -276,7 +327,6 @@ def install_runtime(fmu: Path, binaries: dict[str, Path], class_name: str) -> No
     """
     import re
 
-    extension = {"linux64": "so", "win64": "dll", "darwin64": "dylib"}
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(fmu) as src:
         xml = src.read("modelDescription.xml").decode()
@@ -290,7 +340,7 @@ def install_runtime(fmu: Path, binaries: dict[str, Path], class_name: str) -> No
                     dst.writestr(item, src.read(item))
             dst.writestr(f"resources/{RUNTIME_FILE}", config)
             for platform, library in sorted(binaries.items()):
-                dst.write(library, f"binaries/{platform}/{model}.{extension[platform]}")
+                dst.write(library, f"binaries/{platform}/{model}.{LIBRARY_EXTENSIONS[platform]}")
     os.replace(tmp, fmu)
 
 

@@ -25,14 +25,22 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .build import RUNTIME_SOURCES, BuildError, compile_runtime, fmi_headers, run_compiler
+from .build import (
+    LIBRARY_EXTENSIONS,
+    RUNTIME_CFLAGS,
+    RUNTIME_SOURCES,
+    BuildError,
+    compile_runtime,
+    fmi_headers,
+    run_compiler,
+)
 
 #: Cross-compiled platforms: FMI platform to zig target. darwin64 is built for macOS 11 and later (an
 #: explicit deployment target: zig's default is its own newest macOS, 15 for zig 0.17).
 CROSS_PLATFORMS = {"win64": "x86_64-windows-gnu", "darwin64": "x86_64-macos.11.0"}
 
 #: File name of the compiled runtime per platform (the FMU renames it ``<modelIdentifier>.<ext>``).
-LIBRARY_NAMES = {"linux64": "runtime.so", "win64": "runtime.dll", "darwin64": "runtime.dylib"}
+LIBRARY_NAMES = {platform: f"runtime.{ext}" for platform, ext in LIBRARY_EXTENSIONS.items()}
 
 #: Exported symbols the toolchain adds to a library by itself, by their C names: zig's Mach-O linker
 #: exports the image's header symbols (``__mh_dylib_header``, ``___dso_handle``) whatever it is told
@@ -45,7 +53,7 @@ PLATFORM_EXPORTS: dict[str, frozenset[str]] = {
 
 #: zig cc flags besides the target: those of :func:`~.build.compile_runtime` (no ``-fPIC``: PE and
 #: Mach-O x86_64 code is position independent anyway), stripped (``-s``: no PDB or symbol table).
-ZIG_FLAGS = ("-shared", "-O2", "-s", "-std=c99", "-D_GNU_SOURCE", "-fvisibility=hidden")
+ZIG_FLAGS = (*RUNTIME_CFLAGS, "-s")
 
 #: Extra linker flags per cross platform: the dylib's install name is not the build directory.
 ZIG_PLATFORM_FLAGS = {"win64": (), "darwin64": ("-Wl,-install_name,@rpath/runtime.dylib",)}

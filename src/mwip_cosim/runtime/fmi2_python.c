@@ -120,14 +120,18 @@ static const char* status_category(fmi2Status status) {
 }
 
 /* A message of the runtime itself (not of the slave). */
-static void runtime_log(const Instance* in, fmi2Status status, const char* format, ...) {
+static void runtime_vlog(const Instance* in, fmi2Status status, const char* format, va_list args) {
     char message[4096];
-    va_list args;
-    va_start(args, format);
     vsnprintf(message, sizeof message, format, args);
-    va_end(args);
     if (status >= fmi2Warning || category_enabled(in, status_category(status)))
         emit(&in->callbacks, in->name, status, status_category(status), message);
+}
+
+static void runtime_log(const Instance* in, fmi2Status status, const char* format, ...) {
+    va_list args;
+    va_start(args, format);
+    runtime_vlog(in, status, format, args);
+    va_end(args);
 }
 
 static fmi2Status worst(fmi2Status a, fmi2Status b) { return a > b ? a : b; }
@@ -897,57 +901,52 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     return status;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    Instance* in = c;
-    if (!in) return fmi2Error;
-    runtime_log(in, fmi2Error, "fmi2CancelStep: this FMU steps synchronously (canRunAsynchronuously=false)");
+/* A call this FMU does not serve: fmi2Error, with why. */
+static fmi2Status refuse(fmi2Component c, const char* format, ...) {
+    if (c) {
+        va_list args;
+        va_start(args, format);
+        runtime_vlog(c, fmi2Error, format, args);
+        va_end(args);
+    }
     return fmi2Error;
 }
 
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    return refuse(c, "fmi2CancelStep: this FMU steps synchronously (canRunAsynchronuously=false)");
+}
+
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status* value) {
-    Instance* in = c;
-    if (!in) return fmi2Error;
     (void)value;
-    runtime_log(in, fmi2Error, "fmi2GetStatus(%d): no status of this kind (this FMU never returns fmi2Pending)", s);
-    return fmi2Error;
+    return refuse(c, "fmi2GetStatus(%d): no status of this kind (this FMU never returns fmi2Pending)", s);
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* value) {
     Instance* in = c;
-    if (!in) return fmi2Error;
-    if (s == fmi2LastSuccessfulTime && value) {
+    if (in && s == fmi2LastSuccessfulTime && value) {
         *value = in->last_successful_time;
         return fmi2OK;
     }
-    runtime_log(in, fmi2Error, "fmi2GetRealStatus(%d): only fmi2LastSuccessfulTime is a Real status", s);
-    return fmi2Error;
+    return refuse(c, "fmi2GetRealStatus(%d): only fmi2LastSuccessfulTime is a Real status", s);
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer* value) {
-    Instance* in = c;
-    if (!in) return fmi2Error;
     (void)value;
-    runtime_log(in, fmi2Error, "fmi2GetIntegerStatus(%d): there is no Integer status", s);
-    return fmi2Error;
+    return refuse(c, "fmi2GetIntegerStatus(%d): there is no Integer status", s);
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean* value) {
     Instance* in = c;
-    if (!in) return fmi2Error;
-    if (s == fmi2Terminated && value) {
+    if (in && s == fmi2Terminated && value) {
         *value = in->terminated ? fmi2True : fmi2False;
         return fmi2OK;
     }
-    runtime_log(in, fmi2Error, "fmi2GetBooleanStatus(%d): only fmi2Terminated is a Boolean status", s);
-    return fmi2Error;
+    return refuse(c, "fmi2GetBooleanStatus(%d): only fmi2Terminated is a Boolean status", s);
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String* value) {
-    Instance* in = c;
-    if (!in) return fmi2Error;
     (void)value;
-    runtime_log(in, fmi2Error, "fmi2GetStringStatus(%d): there is no String status", s);
-    return fmi2Error;
+    return refuse(c, "fmi2GetStringStatus(%d): there is no String status", s);
 }
 
 /* Declared by the FMI 2.0 headers for every FMU; not promised by the model description
@@ -955,24 +954,18 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
                                         const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
-    Instance* in = c;
     (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
-    if (in) runtime_log(in, fmi2Error, "fmi2GetDirectionalDerivative: not provided by this FMU");
-    return fmi2Error;
+    return refuse(c, "fmi2GetDirectionalDerivative: not provided by this FMU");
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[]) {
-    Instance* in = c;
     (void)vr, (void)nvr, (void)order, (void)value;
-    if (in) runtime_log(in, fmi2Error, "fmi2SetRealInputDerivatives: this FMU does not interpolate inputs");
-    return fmi2Error;
+    return refuse(c, "fmi2SetRealInputDerivatives: this FMU does not interpolate inputs");
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[]) {
-    Instance* in = c;
     (void)vr, (void)nvr, (void)order, (void)value;
-    if (in) runtime_log(in, fmi2Error, "fmi2GetRealOutputDerivatives: this FMU provides no output derivatives");
-    return fmi2Error;
+    return refuse(c, "fmi2GetRealOutputDerivatives: this FMU provides no output derivatives");
 }
