@@ -119,3 +119,40 @@ def test_an_fmu_state_handle_is_overwritten_in_place_and_restores(fmus, open_fmu
     assert fmu.get("theta_b", "omega_b") == saved
     assert f["fmi2FreeFMUstate"](c, ctypes.byref(state)) == 0 and not state.value
     assert f["fmi2SetFMUstate"](c, state) == 3  # a freed (NULL) state is refused
+
+
+UNLOAD_HOST = textwrap.dedent(
+    """
+    import ctypes, sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    for path in sys.argv[1:]:
+        md = read_model_description(path)
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                        instanceName="x")
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
+        fmu.terminate()
+        fmu.freeInstance()  # fmpy unloads the binary here
+    get_name = ctypes.pythonapi.PyCapsule_GetName
+    get_name.restype, get_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
+    print("capsule:", get_name(sys._mwip_fmi2_sigint).decode(), flush=True)
+    """
+)
+
+
+def test_what_the_runtime_leaves_in_the_interpreter_outlives_the_binary_that_left_it(fmus):
+    """The SIGINT hold's capsule stays in ``sys`` after the FMU that made it is unloaded: nothing of it may
+    point into that binary (its name did once: the next FMU's instantiate then read unmapped memory)."""
+    p = subprocess.run(
+        [sys.executable, "-c", UNLOAD_HOST, str(fmus / "MwipPlant.fmu"), str(fmus / "TsmcNdoController.fmu")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "capsule: _mwip_fmi2_sigint" in p.stdout

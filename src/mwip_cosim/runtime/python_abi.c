@@ -333,7 +333,8 @@ void python_leave(PyGILState_STATE state) { py.PyGILState_Release(state); }
 /* -- SIGINT held back during long calls --------------------------------------------------------- */
 
 #ifndef _WIN32
-/* One per process, in a capsule `sys._mwip_fmi2_sigint` (never freed), changed with the GIL held. */
+/* One per process, in a capsule `sys._mwip_fmi2_sigint` (never freed), changed with the GIL held.
+ * Nothing the capsule points to may be in this library: it outlives any one FMU's binary. */
 typedef struct {
     int depth;                       /* long calls in progress, of every copy */
     struct sigaction saved;          /* the host's action, while a recorder is installed */
@@ -356,12 +357,17 @@ static SigintHold* shared_hold(void) {
     SigintHold* hold = capsule ? py.PyCapsule_GetPointer(capsule, SIGINT_CAPSULE) : NULL;
     if (!hold) {
         py.PyErr_Clear();
+        /* The capsule keeps a pointer to its name: on the heap, never freed, not in this copy's
+         * constants, which go when the host unloads this FMU while the capsule stays. */
         hold = calloc(1, sizeof *hold);
-        capsule = hold ? py.PyCapsule_New(hold, SIGINT_CAPSULE, NULL) : NULL;
+        char* name = malloc(sizeof SIGINT_CAPSULE);
+        if (name) memcpy(name, SIGINT_CAPSULE, sizeof SIGINT_CAPSULE);
+        capsule = hold && name ? py.PyCapsule_New(hold, name, NULL) : NULL;
         if (!capsule || py.PySys_SetObject(SIGINT_CAPSULE, capsule) < 0) {
             py.PyErr_Clear();
             if (capsule) py.Py_DecRef(capsule);
             free(hold);
+            free(name);
             return NULL;
         }
         py.Py_DecRef(capsule);
