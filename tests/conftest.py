@@ -135,6 +135,6 @@ def paper_cosim(fmus):
 @pytest.fixture(scope="session")
 def paper_reference():
     """The continuous-time reference of the paper's scenario on the 1 ms grid."""
-    from mwip_cosim.reference import simulate_reference
+    from mwip_cosim.reference.continuous import simulate_reference
 
     return simulate_reference(np.linspace(0.0, 30.0, 30001))

@@ -21,8 +21,8 @@ from mwip.core import (
     switching,
     tsmc_torque,
 )
-from mwip_cosim.metrics import late_max_abs
 from mwip_cosim.scenario import simulate_closed_loop
+from mwip_cosim.scenario.metrics import late_max_abs
 
 
 @given(

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from mwip_cosim.bench import (
+from mwip_cosim.studies.bench import (
     C_HOST_CALLS,
     GOALS,
     RUNTIMES,

@@ -37,7 +37,7 @@ def loop_values(out: str) -> list[dict[str, float]]:
 
 
 def test_the_paper_loop_in_a_c_host_matches_our_master(c_host, unpacked, paper_cosim):
-    from mwip_cosim.metrics import late_max_abs
+    from mwip_cosim.scenario.metrics import late_max_abs
 
     out = run(c_host, "loop", unpacked["MwipPlant"], unpacked["TsmcNdoController"], 30, 1e-3)
     (c,) = loop_values(out)

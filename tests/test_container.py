@@ -62,7 +62,7 @@ def test_the_container_runs_our_fmus_in_a_c_host(container, c_host, tmp_path):
 def test_the_container_balances_the_body_in_fmpy(container, paper_cosim):
     from fmpy import simulate_fmu
 
-    from mwip_cosim.metrics import late_max_abs
+    from mwip_cosim.scenario.metrics import late_max_abs
 
     r = simulate_fmu(str(container), stop_time=30.0, step_size=1e-3, output_interval=1e-3, output=["theta_b"])
     late = late_max_abs(r["time"], r["theta_b"])

@@ -28,7 +28,7 @@ from mwip.core import (
     tsmc_ndo_torque,
 )
 from mwip.core.components import TsmcNdoController
-from mwip_cosim.inprocess import COLUMNS, simulate_inprocess
+from mwip_cosim.reference.inprocess import COLUMNS, simulate_inprocess
 
 
 @given(theta0=st.floats(-1.5, 1.5), omega0=st.floats(-5, 5), Tf=st.floats(0.1, 5))

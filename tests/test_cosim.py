@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mwip_cosim.inprocess import COLUMNS, simulate_inprocess
 from mwip_cosim.master import CosimError, simulate
-from mwip_cosim.metrics import late_max_abs
-from mwip_cosim.reference import simulate_reference
+from mwip_cosim.reference.continuous import simulate_reference
+from mwip_cosim.reference.inprocess import COLUMNS, simulate_inprocess
 from mwip_cosim.scenario import CLOSED_LOOP, closed_loop_fmus, simulate_closed_loop
+from mwip_cosim.scenario.metrics import late_max_abs
 
 pytestmark = pytest.mark.integration
 

@@ -1,7 +1,7 @@
 """The runtime for win64 and darwin64, cross-compiled with zig: built from the one source, checked without running.
 
 linux64 is built and run everywhere else in the suite; here every platform's library is checked for
-what can be checked without running it (:func:`mwip_cosim.cross.binary_problems`): the FMI 2.0
+what can be checked without running it (:func:`mwip_cosim.build.cross.binary_problems`): the FMI 2.0
 co-simulation functions exported and nothing else, no Python library linked at load time. Planted
 defects (a function not exported, a stub Python library linked in) prove that the check can fail.
 """
@@ -16,8 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from mwip_cosim import cross
-from mwip_cosim.build import RUNTIME_SOURCES, BuildError, c_compiler, compile_runtime, fmi_headers
+from mwip_cosim.build import RUNTIME_SOURCES, BuildError, c_compiler, compile_runtime, cross, fmi_headers
 
 pytestmark = pytest.mark.integration
 

@@ -13,10 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mwip_cosim.crosscheck import TOLERANCES, compare, crosscheck
-from mwip_cosim.master import CosimError
-from mwip_cosim.scenario import CLOSED_LOOP, simulate_closed_loop
-from mwip_cosim.ssp import (
+from mwip_cosim.interop.crosscheck import TOLERANCES, compare, crosscheck
+from mwip_cosim.interop.ssp import (
     INITIAL_STATE_BINDING,
     SYSTEM_NAME,
     export_ssp,
@@ -24,6 +22,8 @@ from mwip_cosim.ssp import (
     ssp_experiment,
     ssp_parameter_set,
 )
+from mwip_cosim.master import CosimError
+from mwip_cosim.scenario import CLOSED_LOOP, simulate_closed_loop
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[1]
@@ -133,7 +133,7 @@ def test_libcosim_reproduces_our_jacobi_run_to_rounding(report):
 
 
 def test_crosscheck_writes_its_report(report, tmp_path):
-    from mwip_cosim.crosscheck import _write
+    from mwip_cosim.interop.crosscheck import _write
 
     _write(report, tmp_path)
     data = json.loads((tmp_path / "crosscheck.json").read_text())
@@ -145,7 +145,7 @@ def test_crosscheck_writes_its_report(report, tmp_path):
 def test_the_crosscheck_catches_a_controller_started_from_zero(fmus, tmp_path):
     """A planted defect: the SSP binds the controller's start to a zero state (what fmpy's zeros would do
     to a controller that latched at its first step). The tolerances must flag it."""
-    from mwip_cosim.crosscheck import MasterRun
+    from mwip_cosim.interop.crosscheck import MasterRun
 
     bad = export_ssp(fmus, tmp_path / "bad.ssp", parameters={"controller.theta_b": 0.0}, stop_time=10.0)
     result = simulate_ssp_fmpy(bad)
@@ -182,7 +182,7 @@ def test_libcosim_loads_our_ssp_with_its_bindings(fmus, tmp_path):
 
 
 def test_libcosim_reports_an_fmu_error(fmus):
-    from mwip_cosim.libcosim import simulate_libcosim
+    from mwip_cosim.interop.libcosim import simulate_libcosim
     from mwip_cosim.scenario import closed_loop_fmus
 
     with pytest.raises(CosimError, match="libcosim"):
@@ -196,7 +196,7 @@ def test_libcosim_reports_an_fmu_error(fmus):
 
 @pytest.fixture(scope="session")
 def cross_check_dirs(fmus, tmp_path_factory):
-    from mwip_cosim.fmi_cross_check import write_cross_check
+    from mwip_cosim.interop.fmi_cross_check import write_cross_check
 
     return write_cross_check(fmus, tmp_path_factory.mktemp("xc"))
 

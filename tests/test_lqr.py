@@ -7,7 +7,7 @@ import pytest
 import scipy.linalg
 
 from mwip.core import NOMINAL, TRUE, accelerations, inertia
-from mwip_cosim.lqr import PAPER_K, find_weights, linearize, lqr_gain, return_difference_min
+from mwip_cosim.studies.lqr import PAPER_K, find_weights, linearize, lqr_gain, return_difference_min
 
 
 @pytest.mark.parametrize("params", [NOMINAL, TRUE], ids=["nominal", "true"])

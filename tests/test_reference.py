@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mwip_cosim.reference import simulate_reference
+from mwip_cosim.reference.continuous import simulate_reference
 
 
 @pytest.mark.slow

@@ -83,7 +83,7 @@ def test_libcosim_worker_threads_run_the_fmus_as_its_calling_thread_does(fmus):
     pytest.importorskip("libcosimpy")
     import numpy as np
 
-    from mwip_cosim.libcosim import simulate_libcosim
+    from mwip_cosim.interop.libcosim import simulate_libcosim
     from mwip_cosim.scenario import CLOSED_LOOP, closed_loop_fmus
 
     runs = [

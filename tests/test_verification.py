@@ -139,7 +139,7 @@ def test_wrong_observer_gain_fails_the_convergence_check():
 
 
 def test_planted_observer_sign_error_is_caught(monkeypatch):
-    import mwip_cosim.reference as reference
+    import mwip_cosim.reference.continuous as reference
     from verification.simulation import claim_observer_convergence, paper_run
 
     def flipped(*args):

@@ -10,7 +10,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from mwip_cosim.atomic import atomic_write
+from mwip_cosim.reporting.files import atomic_write
 
 
 def _atomic_write(path: Path, text: str) -> None:

@@ -87,8 +87,8 @@ def verify(
     dict
         The summary written to ``summary.json``.
     """
-    from mwip_cosim.paper import ensure_fmus
     from mwip_cosim.scenario import simulate_closed_loop
+    from mwip_cosim.studies.paper import ensure_fmus
 
     from .report import as_json, write_reports
 

@@ -1,8 +1,8 @@
 r"""Claims checked by simulating the closed loop: observer convergence, reaching time, convergence, Theorem 3.
 
-The runs use :class:`mwip_cosim.reference.ClosedLoop` (the continuous-time
+The runs use :class:`mwip_cosim.reference.continuous.ClosedLoop` (the continuous-time
 loop built from :mod:`mwip.core`), the sampled in-process loop of the FMUs'
-code (:func:`mwip_cosim.inprocess.simulate_inprocess`), or the co-simulated
+code (:func:`mwip_cosim.reference.inprocess.simulate_inprocess`), or the co-simulated
 FMUs. The true lumped
 disturbance is always computed from the true plant's acceleration (eq. 4)
 through eq. (8), :func:`mwip.core.lumped_disturbance`.
@@ -29,7 +29,7 @@ from mwip.core import (
     inertia,
     lumped_disturbance,
 )
-from mwip_cosim.reference import ClosedLoop
+from mwip_cosim.reference.continuous import ClosedLoop
 
 from .claims import FAILS, HOLDS, HOLDS_ON_DOMAIN, Claim
 from .lmi import Certificate
@@ -45,7 +45,7 @@ class Run:
     t : numpy.ndarray
         Times [s].
     signals : dict of str to numpy.ndarray
-        Columns of :data:`mwip_cosim.reference.COLUMNS`, plus ``tau_d1``,
+        Columns of :data:`mwip_cosim.reference.continuous.COLUMNS`, plus ``tau_d1``,
         ``tau_d2`` (true lumped disturbance), ``tau_tilde1``, ``tau_tilde2``,
         ``alpha_w``, ``alpha_b`` (true accelerations).
     """
@@ -191,7 +191,7 @@ def inprocess_run(t_end: float, disturbance: tuple[float, float, float] = PAPER_
         ``theta_w, omega_w, theta_b, omega_b, u, alpha_w, alpha_b`` at ``t_k`` (``u_k`` and
         ``tau_ex(t_k)`` in the accelerations of eq. 4).
     """
-    from mwip_cosim.inprocess import COLUMNS, simulate_inprocess
+    from mwip_cosim.reference.inprocess import COLUMNS, simulate_inprocess
 
     out = simulate_inprocess(step, t_end, disturbance=disturbance)
     col = {name.split(".")[-1]: out[:, i] for i, name in enumerate(COLUMNS)}
@@ -478,7 +478,7 @@ def sgn_surface_evidence(gains: TsmcNdoGains = TSMC_NDO_GAINS, step: float = 1e-
 
     The nominal frictionless plant without ``tau_ex`` has ``tau_d = 0`` (eq. 7),
     so ``tau_d_hat(0) = 0`` makes ``tau_tilde = 0`` for all time (Assumption 1
-    with any ``d``). The sampled loop (:func:`mwip_cosim.inprocess.simulate_inprocess`,
+    with any ``d``). The sampled loop (:func:`mwip_cosim.reference.inprocess.simulate_inprocess`,
     the FMUs' code) with ``sgn`` keeps ``|S|`` at the chattering level of the
     step, so ``theta_b - v`` and ``theta_b`` after ``Tf`` shrink with it.
 
@@ -496,7 +496,7 @@ def sgn_surface_evidence(gains: TsmcNdoGains = TSMC_NDO_GAINS, step: float = 1e-
     dict
         ``max_abs_theta_b_minus_v``, ``max_abs_theta_b_after_Tf``, ``max_abs_S`` and the settings.
     """
-    from mwip_cosim.inprocess import COLUMNS, simulate_inprocess
+    from mwip_cosim.reference.inprocess import COLUMNS, simulate_inprocess
 
     out = simulate_inprocess(step, t_end, plant=NOMINAL, gains=replace(gains, phi=0.0), disturbance=(0.0, 0.0, 0.0))
     col = {name: out[:, i] for i, name in enumerate(COLUMNS)}

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import __version__
+from mwip_cosim import __version__
 
 
 class _Progress:
@@ -58,7 +58,7 @@ def cmd_build(out: str, model: list[str] | None = None) -> int:
     int
         Exit code.
     """
-    from .build import build_fmus
+    from mwip_cosim.build import build_fmus
 
     build_fmus(out, model)
     return 0
@@ -77,7 +77,7 @@ def cmd_validate(fmus: str) -> int:
     int
         0 if no FMU has a problem, else 1.
     """
-    from .build import validate
+    from mwip_cosim.build import validate
 
     paths = sorted(Path(fmus).glob("*.fmu"))
     if not paths:
@@ -128,8 +128,8 @@ def cmd_simulate(
     int
         Exit code.
     """
-    from .metrics import late_max_abs
-    from .scenario import simulate_closed_loop
+    from mwip_cosim.scenario import simulate_closed_loop
+    from mwip_cosim.scenario.metrics import late_max_abs
 
     parameters = _parse_set(set)
     progress = None if quiet else _Progress(f"simulate {controller}, h = {step:g} s")
@@ -159,7 +159,7 @@ def cmd_simulate(
 
 
 def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool, no_studies: bool) -> int:
-    """``mwip-cosim paper``: the paper's scenario into ``reports/paper`` (see :func:`mwip_cosim.paper.run_paper`).
+    """``mwip-cosim paper``: the paper's scenario into ``reports/paper`` (:func:`mwip_cosim.studies.paper.run_paper`).
 
     Parameters
     ----------
@@ -181,7 +181,7 @@ def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool, n
     int
         Exit code.
     """
-    from .paper import run_paper
+    from mwip_cosim.studies.paper import run_paper
 
     progress = None if quiet else _Progress("paper scenario, TSMC-NDO")
     summary = run_paper(
@@ -279,8 +279,7 @@ def cmd_lqr(Q: str, R: float, model: str) -> int:
         Exit code.
     """
     from mwip.core import NOMINAL, TRUE
-
-    from .lqr import lqr_gain
+    from mwip_cosim.studies.lqr import lqr_gain
 
     try:
         q = [float(v) for v in Q.split(",")]
@@ -295,7 +294,7 @@ def cmd_lqr(Q: str, R: float, model: str) -> int:
 
 
 def cmd_export_ssp(fmus: str, out: str, controller: str, set: list[str], stop_time: float, step: float) -> int:  # noqa: A002
-    """``mwip-cosim export-ssp``: the closed loop as an SSP 1.0 package (see :func:`mwip_cosim.ssp.export_ssp`).
+    """``mwip-cosim export-ssp``: the closed loop as an SSP 1.0 package (see :func:`mwip_cosim.interop.ssp.export_ssp`).
 
     Parameters
     ----------
@@ -317,7 +316,7 @@ def cmd_export_ssp(fmus: str, out: str, controller: str, set: list[str], stop_ti
     int
         Exit code.
     """
-    from .ssp import export_ssp
+    from mwip_cosim.interop.ssp import export_ssp
 
     path = export_ssp(fmus, out, controller, _parse_set(set), stop_time=stop_time, step=step)
     print(f"wrote {path}: plant + {controller}, 0-{stop_time:g} s, h = {step:g} s")
@@ -329,7 +328,7 @@ def cmd_crosscheck(
 ) -> int:
     """``mwip-cosim crosscheck``: the closed loop in our master, fmpy's SSP master and libcosim, side by side.
 
-    See :func:`mwip_cosim.crosscheck.crosscheck`.
+    See :func:`mwip_cosim.interop.crosscheck.crosscheck`.
 
     Parameters
     ----------
@@ -353,7 +352,7 @@ def cmd_crosscheck(
     int
         0 if every master agrees with ours within the stated tolerances, else 1.
     """
-    from .crosscheck import MASTERS, crosscheck
+    from mwip_cosim.interop.crosscheck import MASTERS, crosscheck
 
     report = crosscheck(
         fmus,
@@ -373,7 +372,7 @@ def cmd_crosscheck(
 
 
 def cmd_fmi_cross_check(fmus: str, out: str) -> int:
-    """``mwip-cosim fmi-cross-check``: see :func:`mwip_cosim.fmi_cross_check.write_cross_check`.
+    """``mwip-cosim fmi-cross-check``: see :func:`mwip_cosim.interop.fmi_cross_check.write_cross_check`.
 
     Parameters
     ----------
@@ -387,7 +386,7 @@ def cmd_fmi_cross_check(fmus: str, out: str) -> int:
     int
         Exit code.
     """
-    from .fmi_cross_check import write_cross_check
+    from mwip_cosim.interop.fmi_cross_check import write_cross_check
 
     for d in write_cross_check(fmus, out):
         print(f"wrote {d}")
@@ -395,7 +394,7 @@ def cmd_fmi_cross_check(fmus: str, out: str) -> int:
 
 
 def cmd_bench(fmus: str, out: str, repeats: int, stop_time: float, step: float, verify: list[str], quiet: bool) -> int:
-    """``mwip-cosim bench``: every master on the same FMUs (see :func:`mwip_cosim.bench.run_bench`).
+    """``mwip-cosim bench``: every master on the same FMUs (see :func:`mwip_cosim.studies.bench.run_bench`).
 
     Parameters
     ----------
@@ -419,7 +418,7 @@ def cmd_bench(fmus: str, out: str, repeats: int, stop_time: float, step: float, 
     int
         Exit code (0: measured; the goals are reported, not enforced).
     """
-    from .bench import bench_markdown, run_bench
+    from mwip_cosim.studies.bench import bench_markdown, run_bench
 
     if repeats < 1:
         raise argparse.ArgumentTypeError(f"--repeats {repeats}: need at least 1")
@@ -450,7 +449,7 @@ def cmd_sweep(
     box: str,
     quiet: bool,
 ) -> int:
-    """``mwip-cosim sweep``: Monte Carlo co-simulations on dask (see :func:`mwip_cosim.sweep.sweep`).
+    """``mwip-cosim sweep``: Monte Carlo co-simulations on dask (see :func:`mwip_cosim.studies.sweep.sweep`).
 
     Parameters
     ----------
@@ -482,7 +481,7 @@ def cmd_sweep(
     int
         Exit code.
     """
-    from .sweep import CONTROLLER_NAMES, parse_box, sweep
+    from mwip_cosim.studies.sweep import CONTROLLER_NAMES, parse_box, sweep
 
     if workers < 1:
         raise argparse.ArgumentTypeError(f"--workers {workers}: need at least 1")
@@ -518,7 +517,7 @@ def build_parser() -> argparse.ArgumentParser:
     argparse.ArgumentParser
         The parser, one subparser per subcommand.
     """
-    from .scenario import CONTROLLERS, PAPER_STEP, PAPER_STOP_TIME
+    from mwip_cosim.scenario import CONTROLLERS, PAPER_STEP, PAPER_STOP_TIME
 
     parser = argparse.ArgumentParser(
         prog="mwip-cosim",
@@ -658,8 +657,8 @@ def main(argv: list[str] | None = None) -> int:
     int
         The exit code.
     """
-    from .build import BuildError
-    from .master import CosimError
+    from mwip_cosim.build import BuildError
+    from mwip_cosim.master import CosimError
 
     parser = build_parser()
     args = vars(parser.parse_args(argv))

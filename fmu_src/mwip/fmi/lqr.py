@@ -13,7 +13,7 @@ class LqrController(ControllerSlave):
     """``u = -(K1 omega_w + K2 theta_b + K3 omega_b)`` with the paper's ``K = [-43.141, -962.2, -255.2]``.
 
     Drop-in replacement for ``TsmcNdoController.fmu``: same inputs and outputs; ``S``, ``tau_d1_hat``,
-    ``tau_d2_hat`` and ``v`` are 0. ``mwip_cosim.lqr`` computes other gains from the linearised
+    ``tau_d2_hat`` and ``v`` are 0. ``mwip_cosim.studies.lqr`` computes other gains from the linearised
     nominal model with python-control.
 
     Parameters

@@ -37,7 +37,7 @@ from typing import IO
 
 import numpy as np
 
-from .atomic import atomic_write
+from mwip_cosim.reporting.files import atomic_write
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")

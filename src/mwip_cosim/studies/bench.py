@@ -41,9 +41,9 @@ from pathlib import Path
 # (without the builder's binaries) on sys.path, and the first import wins (the builds here need it).
 import pythonfmu  # noqa: F401, E402
 
-from .atomic import atomic_write
-from .master import Connection, _Instance, simulate
-from .scenario import CLOSED_LOOP, closed_loop_fmus
+from mwip_cosim.master import Connection, _Instance, simulate
+from mwip_cosim.reporting.files import atomic_write
+from mwip_cosim.scenario import CLOSED_LOOP, closed_loop_fmus
 
 #: The goals of the performance issues: (what, against, at most). ``what`` and ``against`` name
 #: measurements and the limit bounds the ratio of their medians; with ``against`` None, the limit is
@@ -96,7 +96,7 @@ class {name}(Fmi2Slave):
 _STOCK_DEFECT_WORKAROUND = """
 import ctypes
 
-ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))  # the stock runtime's defect, see mwip_cosim/bench.py
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))  # the stock runtime's defect, see mwip_cosim/studies/bench.py
 """
 
 _TRIVIAL_SPECS = {
@@ -117,7 +117,7 @@ def _build_fmu(
 
     Like :func:`~.build.build_fmus`, forgets the modules the build imported from the staging folder.
     """
-    from .build import build_python_fmu, installed_fmu_builder
+    from mwip_cosim.build import build_python_fmu, installed_fmu_builder
 
     script.write_text(text)
     names = {script.stem, *(Path(f).name for f in project_files)}
@@ -152,7 +152,7 @@ def build_trivial_fmus(out: Path, stock: bool = False) -> dict[str, Path]:
     dict of str to pathlib.Path
         ``{"plant": ..., "controller": ...}``.
     """
-    from .build import compile_runtime
+    from mwip_cosim.build import compile_runtime
 
     fmus = {}
     with tempfile.TemporaryDirectory(prefix="mwip_trivial_") as tmp:
@@ -187,7 +187,7 @@ def build_stock_fmus(out: Path, models: tuple[str, ...] = ("MwipPlant", "TsmcNdo
     dict of str to pathlib.Path
         Model identifier to FMU.
     """
-    from .build import ENTRY_SCRIPT, FMUS, bundled_package, source_dir, source_tag
+    from mwip_cosim.build import ENTRY_SCRIPT, FMUS, bundled_package, source_dir, source_tag
 
     tag = source_tag()
     docstring, _, body = ENTRY_SCRIPT.partition("\n\n")
@@ -303,7 +303,7 @@ def run_c_host(exe: Path, args: list[str], stock: bool, keys: tuple[str, ...]) -
     RuntimeError
         If the output lacks a key, a loop failed, or the exit status is another one.
     """
-    from .build import c_host_env
+    from mwip_cosim.build import c_host_env
 
     p = subprocess.run(
         [str(exe), *args], capture_output=True, text=True, env=c_host_env(preload_libpython=stock), check=False
@@ -396,7 +396,7 @@ def c_host_bench(
         ``calls`` and ``loop`` per runtime, with the runs and their exit statuses; the relative
         differences of the two runtimes' late errors and final angles.
     """
-    from .build import compile_c_host, unpack_fmu
+    from mwip_cosim.build import compile_c_host, unpack_fmu
 
     say = progress or (lambda line: None)
     work.mkdir(parents=True, exist_ok=True)
@@ -500,10 +500,10 @@ def run_bench(
     dict
         The measurements (as written to ``bench.json``).
     """
-    from .inprocess import simulate_inprocess
-    from .libcosim import simulate_libcosim
-    from .scenario import simulate_closed_loop
-    from .ssp import export_ssp, simulate_ssp_fmpy
+    from mwip_cosim.interop.libcosim import simulate_libcosim
+    from mwip_cosim.interop.ssp import export_ssp, simulate_ssp_fmpy
+    from mwip_cosim.reference.inprocess import simulate_inprocess
+    from mwip_cosim.scenario import simulate_closed_loop
 
     say = progress or (lambda line: None)
     fmus_dir, out = Path(fmus_dir), Path(out)
@@ -755,7 +755,7 @@ def _c_host_markdown(report: dict) -> list[str]:
 
 
 def _plot(report: dict, path: Path) -> None:
-    from .plots import _pyplot
+    from mwip_cosim.reporting.plots import _pyplot
 
     plt = _pyplot()
     fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)

@@ -25,7 +25,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .build import (
+from mwip_cosim.build import (
     LIBRARY_EXTENSIONS,
     RUNTIME_CFLAGS,
     RUNTIME_SOURCES,

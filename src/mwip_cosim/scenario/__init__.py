@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from .master import Connection, CosimError, CosimResult, simulate
+from mwip_cosim.master import Connection, CosimError, CosimResult, simulate
 
 #: Controller FMUs by the name ``--controller`` takes.
 CONTROLLERS: dict[str, str] = {

@@ -66,7 +66,7 @@ class BuildError(RuntimeError):
 
 
 #: The C sources of the FMUs' binary: the project's FMI 2.0 runtime over a pythonfmu slave.
-RUNTIME_DIR = Path(__file__).resolve().parent / "runtime"
+RUNTIME_DIR = Path(__file__).resolve().parent.parent / "runtime"
 RUNTIME_SOURCES = tuple(sorted(RUNTIME_DIR.glob("*.c")))
 RUNTIME_HEADERS = tuple(sorted(RUNTIME_DIR.glob("*.h")))
 
@@ -206,7 +206,7 @@ def compile_runtime(out: Path) -> Path:
 
 
 #: A plain C FMI host (no Python in its process), for the tests and ``mwip-cosim bench``.
-C_HOST_SOURCE = Path(__file__).resolve().parent / "c_host" / "fmi_host.c"
+C_HOST_SOURCE = Path(__file__).resolve().parent.parent / "c_host" / "fmi_host.c"
 
 
 def compile_c_host(exe: Path) -> Path:
@@ -406,7 +406,7 @@ def default_problems(fmu: Path) -> list[str]:
     list of str
         The problems.
     """
-    from .scenario import parameter_problems
+    from mwip_cosim.scenario import parameter_problems
 
     return parameter_problems({fmu.stem: fmu})
 
@@ -446,7 +446,7 @@ def source_tag() -> str:
         digest.update(path.read_bytes())
         digest.update(b"\0")
     here = Path(__file__).resolve().parent
-    for path in (*RUNTIME_SOURCES, *RUNTIME_HEADERS, here / "build.py", here / "cross.py"):
+    for path in (*RUNTIME_SOURCES, *RUNTIME_HEADERS, *sorted(here.glob("*.py"))):
         digest.update(path.read_bytes())
     return digest.hexdigest()[:12]
 
@@ -509,7 +509,7 @@ def fmus_current(out: str | Path) -> bool:
     bool
         Whether a rebuild can be skipped.
     """
-    from .cross import CROSS_PLATFORMS, zig_available
+    from mwip_cosim.build.cross import CROSS_PLATFORMS, zig_available
 
     tag = source_tag()
     platforms = {"linux64", *(CROSS_PLATFORMS if zig_available() else ())}
@@ -576,7 +576,7 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
     loaded = set(sys.modules)
     with tempfile.TemporaryDirectory(prefix="mwip_build_") as staging:
         staging = Path(staging)
-        from .cross import runtime_binaries  # cross imports this module
+        from mwip_cosim.build.cross import runtime_binaries  # cross imports this module
 
         runtime = runtime_binaries(staging)
         for spec in specs:

@@ -38,9 +38,9 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from .atomic import atomic_write
-from .master import Connection, CosimError
-from .scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, closed_loop_fmus, parameter_problems
+from mwip_cosim.master import Connection, CosimError
+from mwip_cosim.reporting.files import atomic_write
+from mwip_cosim.scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, closed_loop_fmus, parameter_problems
 
 if TYPE_CHECKING:
     from fmpy.ssp.ssd import ParameterSet

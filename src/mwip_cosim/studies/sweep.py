@@ -22,8 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mwip.core import NOMINAL, PAPER_DISTURBANCE, TRUE
-
-from .master import CosimError
+from mwip_cosim.master import CosimError
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -155,9 +154,8 @@ def run_sample(
         The sample's parameters and :data:`RESULT_COLUMNS`.
     """
     from mwip.core import TSMC_NDO_GAINS
-
-    from .metrics import late_max_abs
-    from .scenario import simulate_closed_loop
+    from mwip_cosim.scenario import simulate_closed_loop
+    from mwip_cosim.scenario.metrics import late_max_abs
 
     row = {**sample, "controller": controller, "error": "", "worker": _worker_name()}
     t0 = time.perf_counter()
@@ -205,7 +203,7 @@ def _worker_name() -> str:
 def _write_table(rows: Sequence[dict], path: Path) -> None:
     import pandas as pd
 
-    from .atomic import atomic_write
+    from mwip_cosim.reporting.files import atomic_write
 
     frame = pd.DataFrame(list(rows)).sort_values(["sample", "controller"]).reset_index(drop=True)
     atomic_write(path, lambda f: frame.to_parquet(f, index=False), binary=True)
@@ -332,8 +330,8 @@ def write_report(
     pathlib.Path
         The report.
     """
-    from .atomic import atomic_write
-    from .plots import _pyplot
+    from mwip_cosim.reporting.files import atomic_write
+    from mwip_cosim.reporting.plots import _pyplot
 
     plt = _pyplot()
     names = [n for n in box if n in frame.columns]

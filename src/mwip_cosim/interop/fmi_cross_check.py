@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .atomic import atomic_write
-from .scenario import CONTROLLERS, PLANT_FMU
+from mwip_cosim import __version__
+from mwip_cosim.reporting.files import atomic_write
+from mwip_cosim.scenario import CONTROLLERS, PLANT_FMU
 
 #: Settings of the cross-check run.
 START_TIME, STOP_TIME, STEP_SIZE, REL_TOL = 0.0, 5.0, 1e-3, 1e-4
@@ -58,7 +58,7 @@ def fmi_platform() -> str:
 
 def _closed_loop_signals(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The paper's closed loop in-process: times, plant states and torques at ``t_0 ... t_n``."""
-    from .inprocess import COLUMNS, simulate_inprocess
+    from mwip_cosim.reference.inprocess import COLUMNS, simulate_inprocess
 
     run = simulate_inprocess(STEP_SIZE, START_TIME + n * STEP_SIZE, start_time=START_TIME)
     states = run[:, [COLUMNS.index(f"plant.{name}") for name in PLANT_OUTPUTS]]
@@ -69,7 +69,7 @@ def _core(model: str):
     """The FMU's core object with its default parameters, built by the FMU's own adapter (outside FMI)."""
     import importlib
 
-    from .build import FMUS
+    from mwip_cosim.build import FMUS
 
     spec = next(s for s in FMUS if s.model == model)
     slave = getattr(importlib.import_module(f"mwip.{spec.module}"), model)(instance_name=model, resources=None)

@@ -42,9 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .master import CosimError
-from .metrics import late_max_abs
-from .scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, closed_loop_fmus, simulate_closed_loop
+from mwip_cosim.master import CosimError
+from mwip_cosim.scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, closed_loop_fmus, simulate_closed_loop
+from mwip_cosim.scenario.metrics import late_max_abs
 
 #: The masters ``mwip-cosim crosscheck`` runs, in table order.
 MASTERS = ("mwip-cosim", "fmpy-ssp", "libcosim")
@@ -205,7 +205,7 @@ def _ours(fmus: str | Path, controller: str, stop_time: float, step: float, algo
 
 
 def _fmpy_ssp(fmus: str | Path, controller: str, stop_time: float, step: float, ssp: Path) -> MasterRun:
-    from .ssp import export_ssp, simulate_ssp_fmpy
+    from mwip_cosim.interop.ssp import export_ssp, simulate_ssp_fmpy
 
     export_ssp(fmus, ssp, controller, stop_time=stop_time, step=step)
     t0 = time.perf_counter()
@@ -215,7 +215,7 @@ def _fmpy_ssp(fmus: str | Path, controller: str, stop_time: float, step: float, 
 
 
 def _libcosim(fmus: str | Path, controller: str, stop_time: float, step: float) -> MasterRun:
-    from .libcosim import simulate_libcosim
+    from mwip_cosim.interop.libcosim import simulate_libcosim
 
     t0 = time.perf_counter()
     result = simulate_libcosim(closed_loop_fmus(fmus, controller), CLOSED_LOOP, stop_time, step)
@@ -325,8 +325,8 @@ def crosscheck(
 
 
 def _write(report: CrosscheckReport, out: Path) -> None:
-    from .atomic import atomic_write
-    from .plots import plot_crosscheck
+    from mwip_cosim.reporting.files import atomic_write
+    from mwip_cosim.reporting.plots import plot_crosscheck
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "crosscheck.json", lambda f: json.dump(report.to_json(), f, indent=2))

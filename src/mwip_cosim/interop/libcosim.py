@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .master import Connection, CosimError
+from mwip_cosim.master import Connection, CosimError
 
 #: libcosim's time unit.
 NANOSECONDS = 1_000_000_000
@@ -137,7 +137,7 @@ def _execution(
     """
     from fmpy import read_model_description
 
-    from .ssp import build_ssd
+    from mwip_cosim.interop.ssp import build_ssd
 
     values: dict[str, dict[str, tuple[object, str | None, str]]] = {name: {} for name in fmus}
     for qualified, value in parameters.items():

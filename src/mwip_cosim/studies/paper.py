@@ -17,15 +17,14 @@ from pathlib import Path
 import numpy as np
 
 from mwip.core import TSMC_GAINS
-
-from . import __version__
-from .atomic import atomic_write
-from .build import build_fmus, fmus_current
-from .master import CosimError, write_csv
-from .metrics import late_max_abs, trajectory_metrics
-from .plots import plot_closed_loop, plot_comparison, plot_late_error, plot_study
-from .reference import simulate_reference
-from .scenario import PAPER_STEP, PAPER_STOP_TIME, simulate_closed_loop
+from mwip_cosim import __version__
+from mwip_cosim.build import build_fmus, fmus_current
+from mwip_cosim.master import CosimError, write_csv
+from mwip_cosim.reference.continuous import simulate_reference
+from mwip_cosim.reporting.files import atomic_write
+from mwip_cosim.reporting.plots import plot_closed_loop, plot_comparison, plot_late_error, plot_study
+from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME, simulate_closed_loop
+from mwip_cosim.scenario.metrics import late_max_abs, trajectory_metrics
 
 DEFAULT_OUT = Path("reports") / "paper"
 DEFAULT_FMUS = Path("build") / "fmus"
