@@ -9,7 +9,8 @@ import pandas as pd
 import pytest
 
 from mwip_cosim.master import CosimError
-from mwip_cosim.studies.sweep import DEFAULT_BOX, draw_samples, parse_box, sweep
+from mwip_cosim.scenario.box import DEFAULT_BOX, draw_samples, parse_box
+from mwip_cosim.studies.sweep import sweep
 
 pytestmark = pytest.mark.integration
 

@@ -13,8 +13,8 @@ from scipy.optimize import brentq
 
 import mwip.core as core
 from mwip.core import NOMINAL, TRUE, TSMC_NDO_GAINS, inertia, observer_gain
+from mwip_cosim.scenario.box import UncertaintyBox
 from verification import CLAIM_IDS
-from verification.box import UncertaintyBox
 from verification.lmi import BAD_X, PAPER_X, certify
 from verification.lyapunov import claim_lyapunov_decrease
 from verification.profiles import PROFILES, Profile

@@ -26,8 +26,9 @@ import math
 from hypothesis import strategies as st
 
 from mwip.core import NOMINAL, TRUE, MwipParams, det_mass_matrix, inertia, mass_matrix
+from mwip_cosim.scenario.box import UncertaintyBox
 
-from .box import UncertaintyBox, params_in
+from .box import params_in
 from .claims import FAILS, HOLDS, HOLDS_ON_DOMAIN, Claim
 from .profiles import Profile, run_property
 

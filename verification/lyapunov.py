@@ -41,8 +41,9 @@ from mwip.core import (
     switching_gain,
     tsmc_ndo_torque,
 )
+from mwip_cosim.scenario.box import UncertaintyBox
 
-from .box import UncertaintyBox, params_in
+from .box import params_in
 from .claims import FAILS, HOLDS, Claim
 from .profiles import Profile, run_property
 

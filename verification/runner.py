@@ -7,8 +7,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from mwip_cosim.scenario.box import UncertaintyBox
+from mwip_cosim.scenario.metrics import sampled_disturbance
+
 from .bounds import claim_a_positive, claim_q_positive
-from .box import UncertaintyBox
 from .claims import Claim
 from .lmi import claim_observer_lmi
 from .lyapunov import claim_lyapunov_decrease
@@ -22,7 +24,6 @@ from .simulation import (
     inprocess_run,
     paper_run,
     reaching_cases,
-    sampled_disturbance,
     sgn_surface_evidence,
 )
 
@@ -87,8 +88,8 @@ def verify(
     dict
         The summary written to ``summary.json``.
     """
+    from mwip_cosim.build import ensure_fmus
     from mwip_cosim.scenario import simulate_closed_loop
-    from mwip_cosim.studies.paper import ensure_fmus
 
     from .report import as_json, write_reports
 

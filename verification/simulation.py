@@ -83,50 +83,6 @@ def with_disturbance(loop: ClosedLoop, t: np.ndarray, y: np.ndarray) -> Run:
     return Run(t, s)
 
 
-def sampled_disturbance(
-    t: np.ndarray,
-    columns: dict[str, np.ndarray],
-    plant: MwipParams = TRUE,
-    nominal: MwipParams = NOMINAL,
-    disturbance: tuple[float, float, float] = PAPER_DISTURBANCE,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The true lumped disturbance at the communication points of a co-simulation, and the observer error.
-
-    At ``t_k`` the plant holds ``u_k``; its acceleration (eq. 4) under
-    ``u_k + tau_ex(t_k)`` gives ``tau_d`` through eq. (8).
-
-    Parameters
-    ----------
-    t : numpy.ndarray
-        Communication points [s].
-    columns : dict of str to numpy.ndarray
-        ``plant.*`` and ``controller.*`` columns of the co-simulation.
-    plant : MwipParams, optional
-        True parameters.
-    nominal : MwipParams, optional
-        The observer's model.
-    disturbance : tuple of float, optional
-        Eq. (31).
-
-    Returns
-    -------
-    tau_d : numpy.ndarray
-        ``(n, 2)`` true lumped disturbance [N.m].
-    tau_tilde : numpy.ndarray
-        ``(n, 2)`` observer error [N.m].
-    """
-    k, k_hat = inertia(plant), inertia(nominal)
-    out = []
-    for i, ti in enumerate(t):
-        tb, ww, wb = columns["plant.theta_b"][i], columns["plant.omega_w"][i], columns["plant.omega_b"][i]
-        u = columns["controller.u"][i]
-        aw, ab = accelerations(k, plant.Dw, plant.Db, tb, ww, wb, u + external_torque(float(ti), *disturbance))
-        out.append(lumped_disturbance(k_hat, tb, wb, aw, ab, u))
-    tau_d = np.array(out)
-    tau_hat = np.column_stack([columns["controller.tau_d1_hat"], columns["controller.tau_d2_hat"]])
-    return tau_d, tau_d - tau_hat
-
-
 def paper_loop(
     gains: TsmcNdoGains = TSMC_NDO_GAINS,
     disturbance: tuple[float, float, float] = PAPER_DISTURBANCE,
@@ -680,7 +636,7 @@ def claim_assumption1_paper_scenario(
     t : numpy.ndarray
         Communication points [s].
     tau_tilde : numpy.ndarray
-        ``(n, 2)`` observer error from :func:`sampled_disturbance`.
+        ``(n, 2)`` observer error from :func:`mwip_cosim.scenario.metrics.sampled_disturbance`.
     gains : TsmcNdoGains, optional
         ``d1``, ``d2``.
 

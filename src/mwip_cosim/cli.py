@@ -235,8 +235,8 @@ def cmd_verify(out: str, profile: str | None, seed: int, box: str, X: list[str],
     int
         0 when the verification ran (whatever the verdicts), 1 on an error.
     """
+    from mwip_cosim.scenario.box import UncertaintyBox
     from verification import verify
-    from verification.box import UncertaintyBox
     from verification.runner import verdict_table
 
     try:
@@ -481,7 +481,8 @@ def cmd_sweep(
     int
         Exit code.
     """
-    from mwip_cosim.studies.sweep import CONTROLLER_NAMES, parse_box, sweep
+    from mwip_cosim.scenario.box import parse_box
+    from mwip_cosim.studies.sweep import CONTROLLER_NAMES, sweep
 
     if workers < 1:
         raise argparse.ArgumentTypeError(f"--workers {workers}: need at least 1")

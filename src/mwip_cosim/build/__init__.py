@@ -613,6 +613,27 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
     return built
 
 
+def ensure_fmus(fmus_dir: str | Path = DEFAULT_OUT, quiet: bool = False) -> Path:
+    """Build the FMUs into ``fmus_dir`` unless they are there and current.
+
+    Parameters
+    ----------
+    fmus_dir : str or pathlib.Path, optional
+        Directory of the FMUs.
+    quiet : bool, optional
+        Do not print the build lines.
+
+    Returns
+    -------
+    pathlib.Path
+        ``fmus_dir``.
+    """
+    fmus_dir = Path(fmus_dir)
+    if not fmus_current(fmus_dir):
+        build_fmus(fmus_dir, quiet=quiet)
+    return fmus_dir
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command line of ``build_fmus.py`` and ``mwip-cosim build``.
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from mwip.core import TSMC_GAINS
 from mwip_cosim import __version__
-from mwip_cosim.build import build_fmus, fmus_current
+from mwip_cosim.build import ensure_fmus
 from mwip_cosim.master import CosimError, write_csv
 from mwip_cosim.reference.continuous import simulate_reference
 from mwip_cosim.reporting.files import atomic_write
@@ -34,27 +34,6 @@ STUDY_STEPS_MS = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
 STUDY_PHI = (0.01, 0.02, 0.05, 0.1, 0.2)
 #: A run is "stable" if the body does not fall and the late error stays below this [rad] (about 3 deg).
 STABLE_LATE_ERROR = 0.05
-
-
-def ensure_fmus(fmus_dir: str | Path = DEFAULT_FMUS, quiet: bool = False) -> Path:
-    """Build the FMUs into ``fmus_dir`` unless they are there and current.
-
-    Parameters
-    ----------
-    fmus_dir : str or pathlib.Path, optional
-        Directory of the FMUs.
-    quiet : bool, optional
-        Do not print the build lines.
-
-    Returns
-    -------
-    pathlib.Path
-        ``fmus_dir``.
-    """
-    fmus_dir = Path(fmus_dir)
-    if not fmus_current(fmus_dir):
-        build_fmus(fmus_dir, quiet=quiet)
-    return fmus_dir
 
 
 def _columns(result) -> dict[str, np.ndarray]:
@@ -484,7 +463,6 @@ __all__ = [
     "DEFAULT_FMUS",
     "DEFAULT_OUT",
     "StudyProgress",
-    "ensure_fmus",
     "largest_stable_step",
     "run_paper",
 ]

@@ -23,22 +23,11 @@ import numpy as np
 
 from mwip.core import NOMINAL, PAPER_DISTURBANCE, TRUE
 from mwip_cosim.master import CosimError
+from mwip_cosim.scenario.box import DEFAULT_BOX, draw_samples
 
 if TYPE_CHECKING:
     import pandas as pd
 
-#: The sampled parameters: (name, FMU variable, low, high, unit). Body parameters between 0.8x the
-#: nominal and 1.2x the true value (Table 2); tau_ex of eq. (31); theta_b(0) within +-20 deg.
-DEFAULT_BOX: dict[str, tuple[str, float, float, str]] = {
-    "mb": ("plant.mb", 0.8 * NOMINAL.mb, 1.2 * TRUE.mb, "kg"),
-    "Ib": ("plant.Ib", 0.8 * NOMINAL.Ib, 1.2 * TRUE.Ib, "kg.m2"),
-    "l": ("plant.l", 0.8 * NOMINAL.l, 1.2 * TRUE.l, "m"),
-    "tau_ex_amplitude": ("plant.tau_ex_amplitude", 0.0, 150.0, "N.m"),
-    "tau_ex_omega": ("plant.tau_ex_omega", 0.5, 5.0, "rad/s"),
-    "theta_b0": ("plant.theta_b0", -math.radians(20.0), math.radians(20.0), "rad"),
-}
-
-CONTROLLER_NAMES = ("tsmc-ndo", "tsmc", "lqr")
 
 #: The result columns after the sampled parameters.
 RESULT_COLUMNS = (
@@ -56,71 +45,6 @@ RESULT_COLUMNS = (
     "worker",
     "error",
 )
-
-
-def parse_box(text: str) -> dict[str, tuple[str, float, float, str]]:
-    """The default box with some ranges replaced: ``"mb=150:400,theta_b0=-0.3:0.3"``.
-
-    Parameters
-    ----------
-    text : str
-        Comma-separated ``name=low:high`` items; names from :data:`DEFAULT_BOX`.
-
-    Returns
-    -------
-    dict
-        The box.
-
-    Raises
-    ------
-    CosimError
-        On an unknown name or a malformed or empty range.
-    """
-    from verification.box import parse_ranges
-
-    box = dict(DEFAULT_BOX)
-    try:
-        ranges = parse_ranges(text, list(box))
-    except ValueError as exc:
-        raise CosimError(str(exc)) from None
-    for name, (lo, hi) in ranges.items():
-        ref, _, _, unit = box[name]
-        box[name] = (ref, lo, hi, unit)
-    return box
-
-
-def draw_samples(n: int, seed: int, box: Mapping[str, tuple[str, float, float, str]] = DEFAULT_BOX) -> list[dict]:
-    """The first ``n`` points of a scrambled Sobol sequence over the box; the same for the same seed.
-
-    Parameters
-    ----------
-    n : int
-        Number of samples.
-    seed : int
-        Seed of the sequence.
-    box : mapping, optional
-        ``{name: (FMU variable, low, high, unit)}``.
-
-    Returns
-    -------
-    list of dict
-        ``{"sample": i, name: value, ...}``.
-    """
-    import warnings
-
-    from scipy.stats import qmc
-
-    if n < 1:
-        raise CosimError(f"--samples {n}: need at least 1")
-    with warnings.catch_warnings():
-        # A scrambled Sobol sequence is balanced at powers of 2; any n is still a valid sample, and the
-        # first n points do not depend on n, which is what lets a sweep grow when resumed.
-        warnings.simplefilter("ignore", UserWarning)
-        unit = qmc.Sobol(d=len(box), scramble=True, seed=seed).random(n)
-    lows = np.array([b[1] for b in box.values()])
-    highs = np.array([b[2] for b in box.values()])
-    values = qmc.scale(unit, lows, highs) if np.all(highs > lows) else lows + unit * (highs - lows)
-    return [{"sample": i, **{name: float(v) for name, v in zip(box, row)}} for i, row in enumerate(values)]
 
 
 def run_sample(
@@ -174,7 +98,7 @@ def run_sample(
         disturbance = (sample.get("tau_ex_amplitude", amplitude), sample.get("tau_ex_omega", omega), phase)
         upright = ~fallen
         columns = {name: result[name][upright] for name in result.names}
-        from verification.simulation import sampled_disturbance
+        from mwip_cosim.scenario.metrics import sampled_disturbance
 
         _, tilde = sampled_disturbance(t[upright], columns, plant, NOMINAL, disturbance)
         sup = np.abs(tilde).max(axis=0)
