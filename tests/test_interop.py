@@ -15,15 +15,13 @@ import pytest
 
 from mwip_cosim.interop.crosscheck import TOLERANCES, compare, crosscheck
 from mwip_cosim.interop.ssp import (
-    INITIAL_STATE_BINDING,
-    SYSTEM_NAME,
     export_ssp,
     simulate_ssp_fmpy,
     ssp_experiment,
     ssp_parameter_set,
 )
 from mwip_cosim.master import CosimError
-from mwip_cosim.scenario import CLOSED_LOOP, simulate_closed_loop
+from mwip_cosim.scenario import CLOSED_LOOP, SYSTEM_NAME, simulate_closed_loop
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[1]
@@ -78,8 +76,8 @@ def test_bindings_state_every_parameter_and_tie_the_controller_start_to_the_plan
         md = read_model_description(str(fmus / fmu))
         assert {f"{component}.{v.name}" for v in md.modelVariables if v.causality == "parameter"} <= set(values)
     assert values["plant.theta_b0"] == -0.05 and values["controller.phi"] == 0.1
-    for controller_input, plant_parameter in INITIAL_STATE_BINDING.items():
-        assert values[f"controller.{controller_input}"] == values[f"plant.{plant_parameter}"]
+    for state in ("theta_w", "omega_w", "theta_b", "omega_b"):  # each controller input starts at x(0)
+        assert values[f"controller.{state}"] == values[f"plant.{state}0"]
 
 
 @pytest.mark.parametrize(

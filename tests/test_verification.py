@@ -189,10 +189,10 @@ def test_profiles():
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_readme_verdict_table_is_the_computed_one(summary):
+def test_docs_verdict_table_is_the_computed_one(summary):
     from pathlib import Path
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "verification.md").read_text()
     for c in summary[1]["claims"]:
         row = next(line for line in readme.splitlines() if line.startswith(f"| `{c['id']}` |"))
         assert row.rstrip().endswith(f"| {c['verdict']} |"), (c["id"], c["verdict"], row)

@@ -7,6 +7,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from mwip_cosim.scenario import PAPER
 from mwip_cosim.scenario.box import UncertaintyBox
 from mwip_cosim.scenario.metrics import sampled_disturbance
 
@@ -139,7 +140,7 @@ def verify(
 
     def assumption1() -> Claim:
         fmus = ensure_fmus(fmus_dir, quiet=True)
-        result = simulate_closed_loop(fmus, "tsmc-ndo", stop_time=30.0, step=1e-3)
+        result = simulate_closed_loop(fmus, "tsmc-ndo", stop_time=PAPER.stop_time, step=PAPER.step)
         if not result.completed:
             raise RuntimeError(f"the paper's co-simulation failed: {result.message}")
         columns = {name: result[name] for name in result.names}

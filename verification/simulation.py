@@ -30,6 +30,7 @@ from mwip.core import (
     lumped_disturbance,
 )
 from mwip_cosim.reference.continuous import ClosedLoop
+from mwip_cosim.scenario import PAPER
 
 from .claims import FAILS, HOLDS, HOLDS_ON_DOMAIN, Claim
 from .lmi import Certificate
@@ -108,7 +109,7 @@ def paper_loop(
     return ClosedLoop(plant, NOMINAL, gains, tuple(disturbance), cubic_coefficients(x0[2], x0[3], gains.Tf))
 
 
-def paper_run(t_end: float = 30.0, dt: float = 1e-3) -> Run:
+def paper_run(t_end: float = PAPER.stop_time, dt: float = PAPER.step) -> Run:
     """The paper's scenario in continuous time, with the true disturbance along it.
 
     Parameters
@@ -129,7 +130,9 @@ def paper_run(t_end: float = 30.0, dt: float = 1e-3) -> Run:
     return with_disturbance(loop, t[: y.shape[0]], y)
 
 
-def inprocess_run(t_end: float, disturbance: tuple[float, float, float] = PAPER_DISTURBANCE, step: float = 1e-3) -> Run:
+def inprocess_run(
+    t_end: float, disturbance: tuple[float, float, float] = PAPER_DISTURBANCE, step: float = PAPER.step
+) -> Run:
     """The sampled closed loop of the FMUs' code, with the true accelerations at the samples.
 
     Parameters

@@ -185,7 +185,7 @@ class LqrGains:
     """The LQR baseline of Section 4 of [1]_: ``u = -(K1 omega_w + K2 theta_b + K3 omega_b)``.
 
     The OCR dropped the decimal points; ``K = [-43.141, -962.2, -255.2]`` is the only
-    placement that stabilises and gives ``u(0) = -168 N.m`` as in Fig. 5 (EQUATIONS.md).
+    placement that stabilises and gives ``u(0) = -168 N.m`` as in Fig. 5 (docs/equations.md).
 
     Parameters
     ----------
@@ -202,7 +202,7 @@ class LqrGains:
     K3: float = -255.2
 
 
-#: The true plant of Table 2 of [1]_ (mw read as 29.0 kg, see EQUATIONS.md).
+#: The true plant of Table 2 of [1]_ (mw read as 29.0 kg, see docs/equations.md).
 TRUE = MwipParams(mw=29.0, Iw=0.6, r=0.254, mb=310.6, Ib=65.0, l=0.317, Db=0.1, Dw=4.0, g=9.81)
 
 #: The nominal model known to the controller and the observer: the nominal body

@@ -25,14 +25,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-from mwip_cosim.build import (
+from mwip_cosim.build.native import (
     LIBRARY_EXTENSIONS,
     RUNTIME_CFLAGS,
     RUNTIME_SOURCES,
     BuildError,
+    compile_c,
     compile_runtime,
     fmi_headers,
-    run_compiler,
 )
 
 #: Cross-compiled platforms: FMI platform to zig target. darwin64 is built for macOS 11 and later (an
@@ -154,23 +154,15 @@ def cross_compile_runtime(platform: str, out: Path) -> Path:
         )
     directory = Path(out) / platform
     directory.mkdir(parents=True, exist_ok=True)
-    target = directory / LIBRARY_NAMES[platform]
-    command = [
-        *zig,
-        "cc",
-        "-target",
-        CROSS_PLATFORMS[platform],
-        *ZIG_FLAGS,
-        *ZIG_PLATFORM_FLAGS[platform],
-        f"-I{fmi_headers()}",
-        "-o",
-        str(target),
-        *map(str, RUNTIME_SOURCES),
-    ]
-    run_compiler(command, f"cross-compiling the FMU runtime for {platform} with zig", cwd=directory)
-    if not target.is_file():
-        raise BuildError(f"cross-compiling the FMU runtime for {platform} with zig wrote no {target.name}")
-    return target
+    return compile_c(
+        [*zig, "cc", "-target", CROSS_PLATFORMS[platform]],
+        RUNTIME_SOURCES,
+        directory / LIBRARY_NAMES[platform],
+        (*ZIG_FLAGS, *ZIG_PLATFORM_FLAGS[platform]),
+        (),
+        f"cross-compiling the FMU runtime for {platform} with zig",
+        cwd=directory,
+    )
 
 
 class _UnreadableError(Exception):

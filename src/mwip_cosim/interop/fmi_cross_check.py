@@ -33,15 +33,13 @@ import numpy as np
 
 from mwip_cosim import __version__
 from mwip_cosim.reporting.files import atomic_write
-from mwip_cosim.scenario import CONTROLLERS, PLANT_FMU
+from mwip_cosim.scenario import CONTROLLER_OUTPUTS, CONTROLLERS, PLANT_FMU, STATES
 
 #: Settings of the cross-check run.
 START_TIME, STOP_TIME, STEP_SIZE, REL_TOL = 0.0, 5.0, 1e-3, 1e-4
 
-PLANT_INPUTS = ("u", "tau_ext")
-PLANT_OUTPUTS = ("theta_w", "omega_w", "theta_b", "omega_b")
-CONTROLLER_INPUTS = PLANT_OUTPUTS
-CONTROLLER_OUTPUTS = ("u", "S", "tau_d1_hat", "tau_d2_hat", "v")
+PLANT_OUTPUTS = STATES
+CONTROLLER_INPUTS = STATES
 
 
 def fmi_platform() -> str:

@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mwip_cosim.extras import require_extra
 from mwip_cosim.master import Connection, CosimError
 
 #: libcosim's time unit.
@@ -48,14 +49,13 @@ NANOSECONDS = 1_000_000_000
 
 
 def _libcosimpy():
-    try:
-        from libcosimpy.CosimEnums import CosimVariableType
-        from libcosimpy.CosimExecution import CosimExecution
-        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-        from libcosimpy.CosimObserver import CosimObserver
-        from libcosimpy.CosimSlave import CosimLocalSlave
-    except ImportError as exc:
-        raise CosimError(f"libcosimpy is not installed ({exc}); pip install 'mwip-cosim[crosscheck]'") from None
+    require_extra(("libcosimpy",), "interop", "libcosim (mwip-cosim crosscheck)")
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
     return CosimVariableType, CosimExecution, CosimLogLevel, log_output_level, CosimObserver, CosimLocalSlave
 
 

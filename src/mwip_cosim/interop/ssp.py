@@ -2,12 +2,14 @@
 
 :func:`export_ssp` writes ``FILE.ssp``: the two FMUs under ``resources/``, a
 ``SystemStructure.ssd`` with the components, their typed connectors (with
-units), the five connections of :data:`~.scenario.CLOSED_LOOP`, one parameter
+units), the connections of :data:`mwip_cosim.scenario.CLOSED_LOOP`, one parameter
 binding per component (``resources/<component>.ssv``), the default experiment
-and the communication step.
+and the communication step. The writer knows no component by name: the system
+is the data of :mod:`mwip_cosim.scenario`.
 
 The bindings state every parameter's value explicitly, and bind the
-controller's *input start values* to the plant's initial state. That is what
+controller's *input start values* to the plant's initial state
+(:data:`mwip_cosim.scenario.INPUT_STARTS`). That is what
 lets a master that passes nothing in Initialization Mode start the loop
 right: the controller fixes its initial values (the cubic (33), ``z(0)``)
 from its inputs at ``fmi2ExitInitializationMode``.
@@ -31,7 +33,7 @@ from __future__ import annotations
 
 import math
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 from xml.etree import ElementTree as ET
@@ -40,7 +42,16 @@ import numpy as np
 
 from mwip_cosim.master import Connection, CosimError
 from mwip_cosim.reporting.files import atomic_write
-from mwip_cosim.scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, closed_loop_fmus, parameter_problems
+from mwip_cosim.scenario import (
+    CLOSED_LOOP,
+    INPUT_STARTS,
+    PAPER_STEP,
+    PAPER_STOP_TIME,
+    SYSTEM_DESCRIPTION,
+    SYSTEM_NAME,
+    closed_loop_fmus,
+    parameter_problems,
+)
 
 if TYPE_CHECKING:
     from fmpy.ssp.ssd import ParameterSet
@@ -51,17 +62,6 @@ SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 for _prefix, _uri in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("osp", OSP_NS)):
     ET.register_namespace(_prefix, _uri)
-
-#: The system's name in the SSD.
-SYSTEM_NAME = "mwip_closed_loop"
-
-#: Controller input -> plant parameter that holds its initial value.
-INITIAL_STATE_BINDING = {
-    "theta_w": "theta_w0",
-    "omega_w": "omega_w0",
-    "theta_b": "theta_b0",
-    "omega_b": "omega_b0",
-}
 
 
 def _q(ns: str, tag: str) -> str:
@@ -94,12 +94,13 @@ def _fmu_units(model_description) -> dict[str, dict[str, int]]:
 
 
 def _parameter_values(
-    fmus: Mapping[str, Path], parameters: Mapping[str, object]
+    fmus: Mapping[str, Path], parameters: Mapping[str, object], start_bindings: Sequence[Connection] = ()
 ) -> dict[str, dict[str, tuple[object, str | None, str]]]:
     """Every bound value per component: ``{component: {variable: (value, unit, type)}}``.
 
-    Parameters take their FMU start values unless overridden; the
-    controller's inputs take the plant's initial state unless set explicitly.
+    Parameters take their FMU start values unless overridden; each input named
+    as the target of ``start_bindings`` takes the bound value of its source
+    parameter, unless set explicitly.
     """
     from fmpy import read_model_description
 
@@ -123,11 +124,11 @@ def _parameter_values(
         if v.causality not in ("parameter", "input"):
             raise CosimError(f"cannot set {ref}: it is an {v.causality}, not a parameter or an input")
         values[instance][var] = (value, v.unit, v.type)
-    for controller_input, plant_parameter in INITIAL_STATE_BINDING.items():
-        ref = f"controller.{controller_input}"
-        if ref not in parameters:
-            value, unit, kind = values["plant"][plant_parameter]
-            values["controller"][controller_input] = (value, unit, kind)
+    for binding in start_bindings:
+        if binding.target not in parameters:
+            source, source_var = Connection.split(binding.source)
+            target, target_var = Connection.split(binding.target)
+            values[target][target_var] = values[source][source_var]
     for component in values.values():
         for var, (value, unit, kind) in component.items():
             component[var] = (_typed(value, kind, var), unit, kind)
@@ -185,6 +186,8 @@ def build_ssd(
     stop_time: float,
     step: float,
     worker_threads: int | None = 0,
+    name: str = SYSTEM_NAME,
+    description: str = SYSTEM_DESCRIPTION,
 ) -> tuple[bytes, dict[str, bytes]]:
     """The ``SystemStructure.ssd`` text and the ``.ssv`` files it references.
 
@@ -202,6 +205,10 @@ def build_ssd(
         Communication step [s], written as the fixed-step master's step size.
     worker_threads : int or None, optional
         libcosim's ``numWorkerThreads`` (0: the calling thread; None: libcosim's default).
+    name : str, optional
+        The system's name in the SSD.
+    description : str, optional
+        The system's description in the SSD.
 
     Returns
     -------
@@ -210,26 +217,18 @@ def build_ssd(
     """
     from fmpy import read_model_description
 
-    root = ET.Element(_q(SSD_NS, "SystemStructureDescription"), {"version": "1.0", "name": SYSTEM_NAME})
-    system = ET.SubElement(
-        root,
-        _q(SSD_NS, "System"),
-        {
-            "name": SYSTEM_NAME,
-            "description": "Ri et al. 2014, Section 4: the MWIP plant under a balance controller, "
-            "sample-and-hold coupling at the communication step",
-        },
-    )
+    root = ET.Element(_q(SSD_NS, "SystemStructureDescription"), {"version": "1.0", "name": name})
+    system = ET.SubElement(root, _q(SSD_NS, "System"), {"name": name, "description": description})
     elements = ET.SubElement(system, _q(SSD_NS, "Elements"))
     units: dict[str, dict[str, int]] = {}
     ssv_files = {}
-    for name, path in fmus.items():
+    for component_name, path in fmus.items():
         md = read_model_description(str(path))
         units.update(_fmu_units(md))
         component = ET.SubElement(
             elements,
             _q(SSD_NS, "Component"),
-            {"name": name, "type": "application/x-fmu-sharedlibrary", "source": f"resources/{path.name}"},
+            {"name": component_name, "type": "application/x-fmu-sharedlibrary", "source": f"resources/{path.name}"},
         )
         connectors = ET.SubElement(component, _q(SSD_NS, "Connectors"))
         connected = {Connection.split(c.target) for c in connections}
@@ -237,16 +236,17 @@ def build_ssd(
             # Only connected inputs: fmpy 0.3's get_connections binds an unconnected input
             # connector to the source of the connection found before it (plant.tau_ext would
             # receive controller.u and double the torque).
-            if v.causality not in ("input", "output") or (v.causality == "input" and (name, v.name) not in connected):
+            unconnected_input = v.causality == "input" and (component_name, v.name) not in connected
+            if v.causality not in ("input", "output") or unconnected_input:
                 continue
             c = ET.SubElement(connectors, _q(SSD_NS, "Connector"), {"name": v.name, "kind": v.causality})
             if v.description:
                 c.set("description", v.description)
             ET.SubElement(c, _q(SSC_NS, v.type), {"unit": v.unit} if v.type == "Real" and v.unit else {})
-        ssv_name = f"resources/{name}.ssv"
+        ssv_name = f"resources/{component_name}.ssv"
         bindings = ET.SubElement(component, _q(SSD_NS, "ParameterBindings"))
         ET.SubElement(bindings, _q(SSD_NS, "ParameterBinding"), {"source": ssv_name})
-        ssv_files[ssv_name] = values[name]
+        ssv_files[ssv_name] = values[component_name]
     links = ET.SubElement(system, _q(SSD_NS, "Connections"))
     for conn in connections:
         src, src_var = Connection.split(conn.source)
@@ -272,7 +272,7 @@ def build_ssd(
     ET.SubElement(algorithm, _q(OSP_NS, "FixedStepAlgorithm"), fixed_step)
     ET.indent(root)
     ssd = ET.tostring(root, encoding="utf-8", xml_declaration=True)
-    return ssd, {name: _ssv(name.split("/")[-1][:-4], vals, units) for name, vals in ssv_files.items()}
+    return ssd, {ssv: _ssv(ssv.split("/")[-1][:-4], vals, units) for ssv, vals in ssv_files.items()}
 
 
 def export_ssp(
@@ -317,7 +317,7 @@ def export_ssp(
     for path in fmus.values():
         if not path.is_file():
             raise CosimError(f"{path} not found; build the FMUs first: mwip-cosim build --out {Path(fmus_dir)}")
-    values = _parameter_values(fmus, parameters or {})
+    values = _parameter_values(fmus, parameters or {}, INPUT_STARTS)
     problems = parameter_problems(fmus, {f"{c}.{v}": val for c, vs in values.items() for v, (val, _, _) in vs.items()})
     if problems:
         raise CosimError("invalid parameters: " + "; ".join(problems))

@@ -39,9 +39,10 @@ from mwip.core import (
     tsmc_ndo_torque,
     tsmc_torque,
 )
+from mwip_cosim.scenario import CONTROLLER_OUTPUTS, STATES
 
 #: Columns of :class:`ReferenceResult`.
-COLUMNS = ("theta_w", "omega_w", "theta_b", "omega_b", "u", "S", "tau_d1_hat", "tau_d2_hat", "v")
+COLUMNS = (*STATES, *CONTROLLER_OUTPUTS)
 
 
 @dataclass

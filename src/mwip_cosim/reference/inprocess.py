@@ -13,20 +13,10 @@ import numpy as np
 
 from mwip.core import NOMINAL, PAPER_DISTURBANCE, PAPER_INITIAL_STATE, TRUE, TSMC_NDO_GAINS, MwipParams, TsmcNdoGains
 from mwip.core.components import PlantModel, TsmcNdoController
+from mwip_cosim.scenario import CONTROLLER_OUTPUTS, STATES
 
 #: Columns of :func:`simulate_inprocess`, named as in the co-simulation CSV.
-COLUMNS = (
-    "time",
-    "plant.theta_w",
-    "plant.omega_w",
-    "plant.theta_b",
-    "plant.omega_b",
-    "controller.u",
-    "controller.S",
-    "controller.tau_d1_hat",
-    "controller.tau_d2_hat",
-    "controller.v",
-)
+COLUMNS = ("time", *(f"plant.{name}" for name in STATES), *(f"controller.{name}" for name in CONTROLLER_OUTPUTS))
 
 
 def simulate_inprocess(

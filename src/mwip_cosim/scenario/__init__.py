@@ -1,11 +1,33 @@
-"""The MWIP closed loop as data, and the paper's scenario (Section 4 of Ri et al. 2014)."""
+"""The MWIP closed loop as data, and the paper's scenario (Section 4 of Ri et al. 2014).
+
+The one place for the names of the loop's signals, its connections, the paper's scenario (30 s at
+1 ms, theta_b(0) and tau_ex of eq. (31)) and the parameters of Table 2. The numbers of the scenario
+and of Table 2 are those the FMUs carry as start values (:mod:`mwip.core.params`, which the FMUs
+bundle and so cannot import from here); this module names them for everything outside the FMUs.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
+from mwip.core.params import NOMINAL, PAPER_DISTURBANCE, PAPER_INITIAL_STATE, TRUE, MwipParams
 from mwip_cosim.master import Connection, CosimError, CosimResult, simulate
+
+#: The plant's state ``x = (theta_w, omega_w, theta_b, omega_b)`` of eq. (4), in this order: the
+#: plant's outputs and every controller's inputs.
+STATES: tuple[str, ...] = ("theta_w", "omega_w", "theta_b", "omega_b")
+
+#: The plant's inputs: the control torque ``u`` and an external torque added to ``tau_ex`` of eq. (31).
+PLANT_INPUTS: tuple[str, ...] = ("u", "tau_ext")
+
+#: The plant's fall indicator (an output: a fall is a result, not an error).
+FALL_OUTPUT = "fallen"
+
+#: Every controller's outputs, the same for the TSMC-NDO and the baselines (which give 0 where they have
+#: no such signal): the torque, the sliding variable, the disturbance estimates and the augmenting term.
+CONTROLLER_OUTPUTS: tuple[str, ...] = ("u", "S", "tau_d1_hat", "tau_d2_hat", "v")
 
 #: Controller FMUs by the name ``--controller`` takes.
 CONTROLLERS: dict[str, str] = {
@@ -18,16 +40,62 @@ PLANT_FMU = "MwipPlant.fmu"
 
 #: The closed loop: the plant's four outputs into the controller, its torque back.
 CLOSED_LOOP: tuple[Connection, ...] = (
-    Connection("plant.theta_w", "controller.theta_w"),
-    Connection("plant.omega_w", "controller.omega_w"),
-    Connection("plant.theta_b", "controller.theta_b"),
-    Connection("plant.omega_b", "controller.omega_b"),
+    *(Connection(f"plant.{name}", f"controller.{name}") for name in STATES),
     Connection("controller.u", "plant.u"),
 )
 
-#: Section 4 of the paper: 0-30 s, h = 1 ms.
-PAPER_STOP_TIME = 30.0
-PAPER_STEP = 1e-3
+#: Start values of inputs bound to parameters: each controller input starts at the plant's initial
+#: state (``plant.theta_w0`` ... ``plant.omega_b0``), so that a master that passes nothing in
+#: Initialization Mode still starts the loop from x(0). Used where the loop is written out (SSP).
+INPUT_STARTS: tuple[Connection, ...] = tuple(Connection(f"plant.{name}0", f"controller.{name}") for name in STATES)
+
+#: The system's name and description where the loop is written out (SSP).
+SYSTEM_NAME = "mwip_closed_loop"
+SYSTEM_DESCRIPTION = (
+    "Ri et al. 2014, Section 4: the MWIP plant under a balance controller, "
+    "sample-and-hold coupling at the communication step"
+)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A closed-loop scenario: horizon, step, initial state, disturbance, true and nominal parameters.
+
+    Attributes
+    ----------
+    stop_time : float
+        End time [s] (the start is 0).
+    step : float
+        Communication step [s].
+    initial_state : tuple of float
+        ``x(0) = (theta_w, omega_w, theta_b, omega_b)`` [rad, rad/s, rad, rad/s].
+    disturbance : tuple of float
+        ``(amplitude [N.m], omega [rad/s], phase [rad])`` of eq. (31).
+    plant : MwipParams
+        The true plant (Table 2, "true" column).
+    nominal : MwipParams
+        The controller's model (Table 2, "nominal" column).
+    """
+
+    stop_time: float
+    step: float
+    initial_state: tuple[float, float, float, float]
+    disturbance: tuple[float, float, float]
+    plant: MwipParams
+    nominal: MwipParams
+
+
+#: Section 4 of the paper: 0-30 s, h = 1 ms, theta_b(0) = -10 deg, tau_ex of eq. (31), Table 2.
+PAPER = Scenario(
+    stop_time=30.0,
+    step=1e-3,
+    initial_state=PAPER_INITIAL_STATE,
+    disturbance=PAPER_DISTURBANCE,
+    plant=TRUE,
+    nominal=NOMINAL,
+)
+PAPER_STOP_TIME = PAPER.stop_time
+PAPER_STEP = PAPER.step
 
 
 def closed_loop_fmus(fmus_dir: str | Path, controller: str = "tsmc-ndo") -> dict[str, Path]:

@@ -11,10 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mwip.core import NOMINAL, MwipParams, inertia, mass_matrix, viscous_friction
+from mwip.core import LQR_GAINS, NOMINAL, MwipParams, inertia, mass_matrix, viscous_friction
 
 #: The paper's gain (Section 4).
-PAPER_K = np.array([-43.141, -962.2, -255.2])
+#: The paper's gain ``K = [K1, K2, K3]`` (Table 2 of the LQR baseline, :data:`mwip.core.params.LQR_GAINS`).
+PAPER_K = np.array([LQR_GAINS.K1, LQR_GAINS.K2, LQR_GAINS.K3])
 
 
 def linearize(params: MwipParams = NOMINAL) -> tuple[np.ndarray, np.ndarray]:

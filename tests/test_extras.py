@@ -1,0 +1,51 @@
+"""The core install and its extras: a command that needs an extra says which, in one line."""
+
+from __future__ import annotations
+
+import importlib.util
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from mwip_cosim import cli
+from mwip_cosim.extras import MissingExtraError, require_extra
+
+ROOT = Path(__file__).resolve().parents[1]
+PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+
+
+def _names(requirements: list[str]) -> set[str]:
+    return {r.split(";")[0].split("[")[0].split(">")[0].split("=")[0].split("<")[0].strip() for r in requirements}
+
+
+def test_core_install_holds_what_the_main_job_and_the_verification_import():
+    core = _names(PROJECT["dependencies"])
+    assert {"pythonfmu", "fmpy", "numpy", "scipy", "hypothesis", "cvxpy", "matplotlib", "control", "sympy"} <= core
+    # The heavy tools of single commands are extras, not the core.
+    assert not core & {"dask", "pandas", "pyarrow", "libcosimpy", "fmu-manipulation-toolbox", "ziglang", "mkdocs"}
+
+
+def test_test_extra_holds_every_other_extra_but_docs():
+    extras = PROJECT["optional-dependencies"]
+    test = " ".join(extras["test"])
+    for extra in ("sweep", "interop", "cross"):
+        assert extra in test.split("[", 1)[1].split("]", 1)[0].split(","), extra
+
+
+def test_require_extra_names_the_extra_and_the_pip_command():
+    require_extra(("json",), "sweep", "x")  # present: no error
+    with pytest.raises(MissingExtraError, match=r"^x needs the \[sweep\] extra \(no_such_mod not installed\): "):
+        require_extra(("json", "no_such_mod"), "sweep", "x")
+
+
+def test_sweep_without_its_extra_is_one_line_and_exit_1(monkeypatch, capsys, tmp_path):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "distributed" else real(name, *a))
+    code = cli.main(["sweep", "--samples", "1", "--fmus", str(tmp_path), "--out", str(tmp_path / "s"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1
+    assert err == [
+        "mwip-cosim: error: mwip-cosim sweep needs the [sweep] extra (distributed not installed): "
+        "pip install 'mwip-cosim[sweep]'"
+    ]
