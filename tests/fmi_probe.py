@@ -15,13 +15,13 @@ import math
 import sys
 from pathlib import Path
 
-from mwip_cosim.master import _Instance
+from mwip_cosim.master import Instance
 
 
 def main() -> int:
     fmu, script = Path(sys.argv[1]), json.loads(sys.argv[2])
     log: list = []
-    inst = _Instance("probe", fmu, log, True)
+    inst = Instance("probe", fmu, log, True)
     fn, c = inst.fmu._functions, inst.component
     var = {v.name: v for v in inst.md.modelVariables}
     out = []

@@ -36,7 +36,7 @@ from hypothesis.stateful import (
     run_state_machine_as_test,
 )
 
-from mwip_cosim.master import _Instance
+from mwip_cosim.master import Instance
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 FMU = Path(sys.argv[1])
@@ -72,7 +72,7 @@ class FmiSequence(RuleBasedStateMachine):
     @initialize()
     def instantiate(self):
         COUNT[0] += 1
-        self.inst = _Instance(f"fuzz{COUNT[0]}", FMU, LOG, True, unzipdir=UNZIPPED)
+        self.inst = Instance(f"fuzz{COUNT[0]}", FMU, LOG, True, unzipdir=UNZIPPED)
         self.f, self.c = self.inst.fmu._functions, self.inst.component
         self.phase = "instantiated"
         self.t = 0.0

@@ -127,11 +127,11 @@ def test_reset_returns_to_the_start(fmus, open_fmu):
 REFUSE = """
 import sys
 from pathlib import Path
-from mwip_cosim.master import _Instance
+from mwip_cosim.master import Instance
 log = []
 fmus = Path(sys.argv[1])
-plant = _Instance("plant", fmus / "MwipPlant.fmu", log, True)
-ctrl = _Instance("controller", fmus / "TsmcNdoController.fmu", log, True)
+plant = Instance("plant", fmus / "MwipPlant.fmu", log, True)
+ctrl = Instance("controller", fmus / "TsmcNdoController.fmu", log, True)
 for inst in (plant, ctrl):
     inst.fmu.setupExperiment(startTime=0.0)
     inst.fmu.enterInitializationMode()
