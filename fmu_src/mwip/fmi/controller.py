@@ -9,33 +9,46 @@ state), outputs ``u, S, tau_d1_hat, tau_d2_hat, v``.
 from __future__ import annotations
 
 import traceback
-from collections.abc import Sequence
+from typing import Any, ClassVar
 
 from pythonfmu.enums import Fmi2Status
 
-from ..core.params import NOMINAL, PAPER_INITIAL_STATE, MwipParams
+from ..core.params import PAPER_INITIAL_STATE, MwipParams
 from ..core.validation import nominal_model
 from .slave import MwipSlave
+from .variables import STATE, STATE_UNITS
 
-INPUTS = ("theta_w", "omega_w", "theta_b", "omega_b")
-INPUT_UNITS = ("rad", "rad/s", "rad", "rad/s")
 OUTPUTS = ("u", "S", "tau_d1_hat", "tau_d2_hat", "v")
 OUTPUT_UNITS = ("N.m", "rad/s", "N.m", "N.m", "rad")
+#: What makes each output: a law without it leaves the output at 0 (``None`` in its ``output_texts``).
+OUTPUT_SOURCES = (
+    "control law",
+    "sliding surface, eq. (23)",
+    "disturbance observer, eq. (13)",
+    "disturbance observer, eq. (13)",
+    "augmenting function, eq. (32)",
+)
 
-#: The nominal model's parameters (Table 2), shared by the TSMC and TSMC-NDO FMUs.
-NOMINAL_DOCS = {
-    "mw": ("kg", "Nominal wheel mass, Table 2"),
-    "Iw": ("kg.m2", "Nominal wheel moment of inertia, Table 2"),
-    "r": ("m", "Nominal wheel radius, Table 2"),
-    "mb": ("kg", "Nominal body mass mb^, Table 2"),
-    "Ib": ("kg.m2", "Nominal body moment of inertia Ib^, Table 2"),
-    "l": ("m", "Nominal axle to centre of gravity l^, Table 2"),
-    "g": ("m/s2", "Gravitational acceleration in Gb^ = mb^ g l^, eq. (3)"),
+#: The nominal model's parameters (Table 2) by name, as the TSMC and TSMC-NDO FMUs describe them.
+NOMINAL_DESCRIPTIONS = {
+    "mw": "Nominal wheel mass, Table 2 [kg]",
+    "Iw": "Nominal wheel moment of inertia, Table 2 [kg.m2]",
+    "r": "Nominal wheel radius, Table 2 [m]",
+    "mb": "Nominal body mass mb^, Table 2 [kg]",
+    "Ib": "Nominal body moment of inertia Ib^, Table 2 [kg.m2]",
+    "l": "Nominal axle to centre of gravity l^, Table 2 [m]",
+    "g": "Gravitational acceleration in Gb^ = mb^ g l^, eq. (3) [m/s2]",
 }
 
 
 class ControllerSlave(MwipSlave):
     """Base of the controller FMUs: a core :class:`~mwip.core.components.SampledController` behind the common I/O.
+
+    A controller FMU states its interface as data: ``parameter_groups``, and
+    the texts of the inputs (the plant's state, :data:`~.variables.STATE`)
+    and of the outputs (:data:`OUTPUTS`) in :attr:`input_texts`,
+    :attr:`output_texts`, with the inputs every output depends on at the same
+    instant in :attr:`feedthrough`.
 
     Parameters
     ----------
@@ -43,15 +56,34 @@ class ControllerSlave(MwipSlave):
         Passed on to :class:`pythonfmu.Fmi2Slave` by the FMU runtime.
     """
 
+    #: The law's name in the texts of the outputs it does not compute.
+    law: ClassVar[str]
+    #: What the law makes of each input and output, citing the paper (no unit: the interface has them);
+    #: None for an output the law does not compute (it reads 0).
+    input_texts: ClassVar[tuple[str, str, str, str]]
+    output_texts: ClassVar[tuple[str | None, str | None, str | None, str | None, str | None]]
+    #: The inputs the outputs depend on at the same instant.
+    feedthrough: ClassVar[tuple[str, ...]]
+
+    #: The largest communication step [s] found stable on the paper's scenario (``mwip-cosim paper``
+    #: bisects it); None where none is documented. A larger step logs a warning, once.
+    max_stable_step: ClassVar[float | None] = None
+
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self._inputs = list(PAPER_INITIAL_STATE)
         self._step_warned = False
-
-    def declare_nominal(self) -> None:
-        """Declare the nominal-model parameters of :data:`NOMINAL_DOCS`."""
-        for name, (unit, text) in NOMINAL_DOCS.items():
-            self.parameter(name, getattr(NOMINAL, name), unit, text)
+        for i, (name, unit, text) in enumerate(zip(STATE, STATE_UNITS, self.input_texts)):
+            self.input(
+                name,
+                f"{text}; start: the paper's initial state; its value at exitInitializationMode is x(0) [{unit}]",
+                (lambda i=i: self._inputs[i]),
+                (lambda v, i=i: self._set_input(i, v)),
+            )
+        for i, (name, unit, text, source) in enumerate(zip(OUTPUTS, OUTPUT_UNITS, self.output_texts, OUTPUT_SOURCES)):
+            if text is None:
+                text = f"Always 0: the {self.law} has no {source} (uniform controller interface)"
+            self.output(name, f"{text} [{unit}]", (lambda i=i: self.core.outputs()[i]), depends_on=self.feedthrough)
 
     def nominal(self) -> MwipParams:
         """The nominal model from the parameters (no friction: it is part of the lumped disturbance).
@@ -63,28 +95,15 @@ class ControllerSlave(MwipSlave):
         """
         return nominal_model(self.params)
 
-    def declare_io(self, input_texts: Sequence[str], output_texts: Sequence[str], feedthrough: Sequence[str]) -> None:
-        """Declare the four inputs and five outputs.
+    def sampling(self) -> dict[str, Any]:
+        """The core controller's start: the start time and the inputs held now.
 
-        Parameters
-        ----------
-        input_texts : sequence of str
-            Descriptions of the inputs, citing the paper.
-        output_texts : sequence of str
-            Descriptions of the outputs.
-        feedthrough : sequence of str
-            The inputs the outputs depend on at the same instant.
+        Returns
+        -------
+        dict
+            ``start_time`` and ``inputs``, keyword arguments of the core controllers.
         """
-        for i, (name, unit, text) in enumerate(zip(INPUTS, INPUT_UNITS, input_texts)):
-            self.input(
-                name,
-                unit,
-                f"{text}; start: the paper's initial state; its value at exitInitializationMode is x(0)",
-                (lambda i=i: self._inputs[i]),
-                (lambda v, i=i: self._set_input(i, v)),
-            )
-        for i, (name, unit, text) in enumerate(zip(OUTPUTS, OUTPUT_UNITS, output_texts)):
-            self.output(name, unit, text, (lambda i=i: self.core.outputs()[i]), depends_on=feedthrough)
+        return {"start_time": self.start_time, "inputs": tuple(self._inputs)}
 
     def _set_input(self, index: int, value: float) -> None:
         self._inputs[index] = value
@@ -127,10 +146,6 @@ class ControllerSlave(MwipSlave):
             except Exception as exc:
                 self._problems = [f"starting the controller failed: {exc!r}"]
                 self.log(f"{self._problems[0]}\n{traceback.format_exc()}", Fmi2Status.error)
-
-    #: The largest communication step [s] found stable on the paper's scenario (``mwip-cosim paper``
-    #: bisects it); None where none is documented. A larger step logs a warning, once.
-    max_stable_step: float | None = None
 
     def step(self, current_time: float, step_size: float) -> bool:
         """Move the controller to ``current_time + step_size``."""

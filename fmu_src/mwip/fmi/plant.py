@@ -7,8 +7,10 @@ from pythonfmu.enums import Fmi2Status
 from ..core.components import PlantModel
 from ..core.params import PAPER_DISTURBANCE, PAPER_INITIAL_STATE, TRUE, MwipParams
 from .slave import MwipSlave
+from .variables import STATE, STATE_UNITS
 
-_STATE = ("theta_w", "omega_w", "theta_b", "omega_b")
+_INITIAL = tuple(f"{name}0" for name in STATE)
+_DISTURBANCE = ("tau_ex_amplitude", "tau_ex_omega", "tau_ex_phase")
 
 
 class MwipPlant(MwipSlave):
@@ -30,41 +32,51 @@ class MwipPlant(MwipSlave):
         "with the true parameters of Table 2 and the external torque of eq. (31); RK4 substeps."
     )
 
+    parameter_groups = (
+        (
+            TRUE,
+            {
+                "mw": "Wheel mass mw, Table 2 [kg]",
+                "Iw": "Wheel moment of inertia Iw, Table 2 [kg.m2]",
+                "r": "Wheel radius r, Table 2 [m]",
+                "mb": "Body mass mb (true value), Table 2 [kg]",
+                "Ib": "Body moment of inertia Ib (true value), Table 2 [kg.m2]",
+                "l": "Axle to body centre of gravity l (true value), Table 2 [m]",
+                "Db": "Viscous resistance of the driving system Db, eq. (5), Table 2 [N.m.s/rad]",
+                "Dw": "Viscous resistance of the ground Dw, eq. (5), Table 2 [N.m.s/rad]",
+                "g": "Gravitational acceleration g in Gb = mb g l, eq. (3) [m/s2]",
+            },
+        ),
+        (
+            {
+                **dict(zip(_INITIAL, PAPER_INITIAL_STATE)),
+                **dict(zip(_DISTURBANCE, PAPER_DISTURBANCE)),
+                "max_substep": 1e-3,
+            },
+            {
+                **{
+                    f"{name}0": f"Initial {name}, Section 4 (theta_b(0) = -10 deg) [{unit}]"
+                    for name, unit in zip(STATE, STATE_UNITS)
+                },
+                "tau_ex_amplitude": "Amplitude of tau_ex = A sin(w t + p), eq. (31) [N.m]",
+                "tau_ex_omega": "Angular frequency w of tau_ex, eq. (31) [rad/s]",
+                "tau_ex_phase": "Phase p of tau_ex, eq. (31) [rad]",
+                "max_substep": (
+                    "Largest RK4 substep integrating eq. (4); a step h uses ceil(h/max_substep) equal substeps [s]"
+                ),
+            },
+        ),
+    )
+
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self.u = 0.0
         self.tau_ext = 0.0
         self._fall_logged = False
-        docs = {
-            "mw": ("kg", "Wheel mass mw, Table 2"),
-            "Iw": ("kg.m2", "Wheel moment of inertia Iw, Table 2"),
-            "r": ("m", "Wheel radius r, Table 2"),
-            "mb": ("kg", "Body mass mb (true value), Table 2"),
-            "Ib": ("kg.m2", "Body moment of inertia Ib (true value), Table 2"),
-            "l": ("m", "Axle to body centre of gravity l (true value), Table 2"),
-            "Db": ("N.m.s/rad", "Viscous resistance of the driving system Db, eq. (5), Table 2"),
-            "Dw": ("N.m.s/rad", "Viscous resistance of the ground Dw, eq. (5), Table 2"),
-            "g": ("m/s2", "Gravitational acceleration g in Gb = mb g l, eq. (3)"),
-        }
-        for name, (unit, text) in docs.items():
-            self.parameter(name, getattr(TRUE, name), unit, text)
-        for name, value, unit in zip(_STATE, PAPER_INITIAL_STATE, ("rad", "rad/s", "rad", "rad/s")):
-            self.parameter(f"{name}0", value, unit, f"Initial {name}, Section 4 (theta_b(0) = -10 deg)")
-        amplitude, omega, phase = PAPER_DISTURBANCE
-        self.parameter("tau_ex_amplitude", amplitude, "N.m", "Amplitude of tau_ex = A sin(w t + p), eq. (31)")
-        self.parameter("tau_ex_omega", omega, "rad/s", "Angular frequency w of tau_ex, eq. (31)")
-        self.parameter("tau_ex_phase", phase, "rad", "Phase p of tau_ex, eq. (31)")
-        self.parameter(
-            "max_substep",
-            1e-3,
-            "s",
-            "Largest RK4 substep integrating eq. (4); a step h uses ceil(h/max_substep) equal substeps",
-        )
-        self.input("u", "N.m", "Wheel motor torque u, tau = (u, 0), eq. (4)", lambda: self.u, self._set_u)
+        self.input("u", "Wheel motor torque u, tau = (u, 0), eq. (4) [N.m]", lambda: self.u, self._set_u)
         self.input(
             "tau_ext",
-            "N.m",
-            "Extra external torque added to tau_ex of eq. (31) (default 0)",
+            "Extra external torque added to tau_ex of eq. (31) (default 0) [N.m]",
             lambda: self.tau_ext,
             self._set_tau_ext,
         )
@@ -74,11 +86,10 @@ class MwipPlant(MwipSlave):
             "Body inclination angle theta_b, q2 of eq. (4); +-pi/2 once fallen",
             "Body angular velocity d(theta_b)/dt, eq. (4)",
         )
-        for i, (name, unit, text) in enumerate(zip(_STATE, ("rad", "rad/s", "rad", "rad/s"), descriptions)):
-            self.output(name, unit, text, (lambda i=i: self.core.state[i]), depends_on=())
+        for i, (name, unit, text) in enumerate(zip(STATE, STATE_UNITS, descriptions)):
+            self.output(name, f"{text} [{unit}]", (lambda i=i: self.core.state[i]), depends_on=())
         self.output(
             "fallen",
-            None,
             "True once |theta_b| of eq. (4) has reached pi/2; the state is then frozen (boolean, no unit)",
             lambda: self.core.fallen,
             depends_on=(),
@@ -115,10 +126,9 @@ class MwipPlant(MwipSlave):
     def build_core(self) -> PlantModel:
         """Build the plant from the current parameters."""
         p = self.params
-        params = MwipParams(**{name: p[name] for name in MwipParams.__dataclass_fields__})
-        state = tuple(p[f"{name}0"] for name in _STATE)
-        disturbance = (p["tau_ex_amplitude"], p["tau_ex_omega"], p["tau_ex_phase"])
-        return PlantModel(params, state, disturbance, p["max_substep"])
+        state = tuple(p[name] for name in _INITIAL)
+        disturbance = tuple(p[name] for name in _DISTURBANCE)
+        return PlantModel(self.from_params(MwipParams), state, disturbance, p["max_substep"])
 
     def step(self, current_time: float, step_size: float) -> bool:
         """Advance the plant with ``u`` and ``tau_ext`` held."""

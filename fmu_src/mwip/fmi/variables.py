@@ -4,15 +4,24 @@ pythonfmu's variables have no ``unit`` attribute and its model description
 has neither ``<UnitDefinitions>`` nor output dependencies. The classes here
 add the three, and keep the XML valid against the FMI 2.0 schema
 (FMI 2.0 spec, section 2.2.2 for units and 2.2.8 for ModelStructure).
+
+Every declaration of the MWIP FMUs gives a variable's description as the
+model description shows it, its unit in the trailing brackets
+(``"Body mass mb (true value), Table 2 [kg]"``): :func:`unit_of` reads it
+from there, so a unit is written once, where a reader sees it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean as _Boolean
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability
 from pythonfmu import Real as _Real
+
+from .guard import guard_getter, guard_input
 
 #: SI base-unit exponents of every unit the MWIP FMUs use (FMI 2.0 spec, 2.2.2).
 UNITS: dict[str, dict[str, int]] = {
@@ -31,6 +40,27 @@ UNITS: dict[str, dict[str, int]] = {
     "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
     "kg2.m4/s2": {"kg": 2, "m": 4, "s": -2},
 }
+
+#: The MWIP's state x of eq. (4), in this order: the plant's outputs, the controllers' inputs.
+STATE = ("theta_w", "omega_w", "theta_b", "omega_b")
+STATE_UNITS = ("rad", "rad/s", "rad", "rad/s")
+
+
+def unit_of(description: str) -> str | None:
+    """The unit that ends a description in brackets, e.g. ``"N.m"`` of ``"Amplitude ..., eq. (31) [N.m]"``.
+
+    Parameters
+    ----------
+    description : str
+        A variable's description, as in the model description.
+
+    Returns
+    -------
+    str or None
+        The unit; None if the description ends in none (a Boolean).
+    """
+    head, bracket, unit = description.rpartition(" [")
+    return unit[:-1] if bracket and unit.endswith("]") else None
 
 
 class Real(_Real):
@@ -116,3 +146,121 @@ def unit_definitions(used: set[str]) -> Element:
         unit = SubElement(node, "Unit", {"name": name})
         SubElement(unit, "BaseUnit", {key: str(value) for key, value in UNITS[name].items()})
     return node
+
+
+class Variables:
+    """Declaration of the FMUs' variables, and the model description with their units (a mixin of the FMUs).
+
+    Mixed into a :class:`pythonfmu.Fmi2Slave`; every variable is a :class:`Real` or a :class:`Boolean`.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed on to :class:`pythonfmu.Fmi2Slave`.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._raw_getters: dict[str, Callable[[], Any]] = {}  # the outputs' unguarded getters, by name
+
+    def declare(
+        self,
+        name: str,
+        description: str,
+        causality: Fmi2Causality,
+        variability: Fmi2Variability,
+        getter: Callable[[], Any],
+        setter: Callable[[Any], None] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        """Register a variable: a :class:`Real` with the unit that ends its description, else a :class:`Boolean`.
+
+        Parameters
+        ----------
+        name : str
+            Variable name.
+        description : str
+            Description citing the paper, ending in its unit in brackets (a Boolean: none).
+        causality : pythonfmu.Fmi2Causality
+            Parameter, input or output.
+        variability : pythonfmu.Fmi2Variability
+            Fixed, continuous or discrete (a Boolean is always discrete: FMI 2.0 has no continuous Boolean).
+        getter : callable
+            Returns the value.
+        setter : callable, optional
+            Sets the value (None: an output).
+        **kwargs
+            ``initial`` and ``depends_on`` (outputs).
+        """
+        unit = unit_of(description)
+        common = dict(causality=causality, description=description, getter=getter, setter=setter, **kwargs)
+        if unit is None:
+            self.register_variable(Boolean(name, variability=Fmi2Variability.discrete, **common))
+        else:
+            self.register_variable(Real(name, unit, variability=variability, **common))
+
+    def input(self, name: str, description: str, getter: Callable[[], float], setter: Callable[[float], None]) -> None:
+        """Declare a continuous Real input; a non-finite value is refused.
+
+        Parameters
+        ----------
+        name : str
+            Variable name.
+        description : str
+            Description citing the paper, ending in its unit in brackets.
+        getter, setter : callable
+            Access to the value.
+        """
+        guarded = guard_input(self, name, getter, setter)
+        self.declare(name, description, Fmi2Causality.input, Fmi2Variability.continuous, getter, guarded)
+
+    def output(self, name: str, description: str, getter: Callable[[], Any], depends_on: Sequence[str]) -> None:
+        """Declare an output with ``initial="exact"`` and its dependencies.
+
+        Parameters
+        ----------
+        name : str
+            Variable name.
+        description : str
+            Description citing the paper, ending in its unit in brackets; without one, a Boolean.
+        getter : callable
+            Returns the current value.
+        depends_on : sequence of str
+            Inputs it depends on at the same instant (empty: none).
+        """
+        self._raw_getters[name] = getter  # the fast paths of get_real/get_boolean call it unguarded
+        guarded = guard_getter(self, name, getter)
+        self.declare(
+            name,
+            description,
+            Fmi2Causality.output,
+            Fmi2Variability.continuous,
+            guarded,
+            initial=Fmi2Initial.exact,
+            depends_on=depends_on,
+        )
+
+    def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        """Model description with units, ``<UnitDefinitions>`` and dependencies.
+
+        Parameters
+        ----------
+        model_options : dict, optional
+            pythonfmu's capability flags.
+
+        Returns
+        -------
+        xml.etree.ElementTree.Element
+            The ``fmiModelDescription`` root.
+        """
+        root = super().to_xml(model_options or {})
+        variables: list[Any] = list(self.vars.values())
+        used = {v.unit for v in variables if v.unit}
+        position = list(root).index(root.find("CoSimulation")) + 1
+        root.insert(position, unit_definitions(used))
+        index = {v.name: i + 1 for i, v in enumerate(variables)}
+        for unknown in root.find("ModelStructure/Outputs"):
+            var = variables[int(unknown.get("index")) - 1]
+            if var.depends_on is not None:
+                unknown.set("dependencies", " ".join(str(index[name]) for name in var.depends_on))
+        return root
