@@ -149,7 +149,7 @@ def test_the_code_cites_docs_equations_not_a_file_outside_the_repo():
         for d in CODE_DIRS
         for p in sorted((ROOT / d).rglob("*.py"))
         for i, line in enumerate(p.read_text().splitlines(), 1)
-        if "EQUATIONS.md" in line and not line.lstrip().startswith('"')  # an FMU description string is code
+        if "EQUATIONS.md" in line
     ]
     assert not stale, stale
 

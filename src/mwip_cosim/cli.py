@@ -8,29 +8,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 from mwip_cosim import __version__
-
-
-class _Progress:
-    """Prints the fraction done to stderr: in place on a terminal, every 10 % otherwise."""
-
-    def __init__(self, label: str) -> None:
-        self.label = label
-        self.tty = sys.stderr.isatty()
-        self.next_decile = 0.1
-        self.start = time.perf_counter()
-
-    def __call__(self, fraction: float) -> None:
-        if self.tty:
-            print(f"\r{self.label}: {fraction:6.1%}", end="", file=sys.stderr, flush=True)
-            if fraction >= 1.0:
-                print(f" ({time.perf_counter() - self.start:.1f} s)", file=sys.stderr)
-        elif fraction + 1e-12 >= self.next_decile:
-            print(f"{self.label}: {fraction:.0%} ({time.perf_counter() - self.start:.1f} s)", file=sys.stderr)
-            self.next_decile += 0.1
+from mwip_cosim.reporting.progress import progress as progress_bar
 
 
 def _parse_set(items: list[str]) -> dict[str, str]:
@@ -132,17 +113,17 @@ def cmd_simulate(
     from mwip_cosim.scenario.metrics import late_max_abs
 
     parameters = _parse_set(set)
-    progress = None if quiet else _Progress(f"simulate {controller}, h = {step:g} s")
-    result = simulate_closed_loop(
-        fmus,
-        controller,
-        stop_time=stop_time,
-        step=step,
-        parameters=parameters,
-        algorithm=algorithm,
-        progress=progress,
-        output=output,
-    )
+    with progress_bar(f"simulate {controller}, h = {step:g} s", enabled=not quiet, fraction=True) as bar:
+        result = simulate_closed_loop(
+            fmus,
+            controller,
+            stop_time=stop_time,
+            step=step,
+            parameters=parameters,
+            algorithm=algorithm,
+            progress=bar.fraction,
+            output=output,
+        )
     t = result["time"]
     if not result.completed:
         print(f"mwip-cosim: error: {result.message} (partial result, {len(t)} rows, in {output})", file=sys.stderr)
@@ -183,10 +164,10 @@ def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool, n
     """
     from mwip_cosim.studies.paper import run_paper
 
-    progress = None if quiet else _Progress("paper scenario, TSMC-NDO")
-    summary = run_paper(
-        out, fmus, step=step, stop_time=stop_time, progress=progress, quiet=quiet, studies=not no_studies
-    )
+    with progress_bar("paper scenario, TSMC-NDO", enabled=not quiet, fraction=True) as bar:
+        summary = run_paper(
+            out, fmus, step=step, stop_time=stop_time, progress=bar.fraction, quiet=quiet, studies=not no_studies
+        )
     m = summary["metrics"]
     print(
         f"paper scenario: max|theta_b| over t >= 5 s = {m['late_max_abs_theta_b']:.3e} rad "
@@ -237,22 +218,23 @@ def cmd_verify(out: str, profile: str | None, seed: int, box: str, X: list[str],
     """
     from mwip_cosim.scenario.box import UncertaintyBox
     from verification import verify
-    from verification.runner import verdict_table
+    from verification.runner import CLAIM_IDS, verdict_table
 
     try:
         parsed_box = UncertaintyBox.parse(box) if box else None
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
-    progress = None if quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-    summary = verify(
-        out,
-        profile=profile,
-        seed=seed,
-        box=parsed_box,
-        fmus_dir=fmus,
-        user_X=_parse_X(X),
-        progress=progress,
-    )
+    # One line per claim checked, and one for the continuous-time run of the paper's scenario.
+    with progress_bar("verify", len(CLAIM_IDS) + 1, enabled=not quiet) as bar:
+        summary = verify(
+            out,
+            profile=profile,
+            seed=seed,
+            box=parsed_box,
+            fmus_dir=fmus,
+            user_X=_parse_X(X),
+            progress=bar,
+        )
     print(verdict_table(summary))
     print(
         f"profile {summary['profile']}, seed {summary['seed']}; "
@@ -353,17 +335,13 @@ def cmd_crosscheck(
         0 if every master agrees with ours within the stated tolerances, else 1.
     """
     from mwip_cosim.interop.crosscheck import MASTERS, crosscheck
+    from mwip_cosim.reporting.crosscheck import crosscheck_table
 
-    report = crosscheck(
-        fmus,
-        controller,
-        stop_time=stop_time,
-        step=step,
-        out=out,
-        masters=masters or list(MASTERS),
-        progress=None if quiet else (lambda line: print(line, file=sys.stderr, flush=True)),
-    )
-    print(report.table())
+    with progress_bar("crosscheck", enabled=not quiet) as bar:
+        report = crosscheck(
+            fmus, controller, stop_time=stop_time, step=step, out=out, masters=masters or list(MASTERS), progress=bar
+        )
+    print(crosscheck_table(report))
     print(f"wrote {Path(out) / 'crosscheck.md'}")
     if not report.agrees:
         print(f"mwip-cosim: error: {report.disagreement()}", file=sys.stderr)
@@ -418,19 +396,15 @@ def cmd_bench(fmus: str, out: str, repeats: int, stop_time: float, step: float, 
     int
         Exit code (0: measured; the goals are reported, not enforced).
     """
-    from mwip_cosim.studies.bench import bench_markdown, run_bench
+    from mwip_cosim.reporting.bench import bench_markdown
+    from mwip_cosim.studies.bench import run_bench
 
     if repeats < 1:
         raise argparse.ArgumentTypeError(f"--repeats {repeats}: need at least 1")
-    report = run_bench(
-        fmus,
-        out,
-        repeats=repeats,
-        stop_time=stop_time,
-        step=step,
-        verify_profiles=tuple(verify),
-        progress=None if quiet else (lambda line: print(line, file=sys.stderr, flush=True)),
-    )
+    with progress_bar("bench", enabled=not quiet) as bar:
+        report = run_bench(
+            fmus, out, repeats=repeats, stop_time=stop_time, step=step, verify_profiles=tuple(verify), progress=bar
+        )
     print(bench_markdown(report))
     print(f"wrote {Path(out) / 'bench.md'}, bench.json, bench.png")
     return 0
@@ -481,25 +455,16 @@ def cmd_sweep(
     int
         Exit code.
     """
-    from mwip_cosim.scenario.box import parse_box
-    from mwip_cosim.studies.sweep import CONTROLLER_NAMES, sweep
+    from mwip_cosim.scenario.box import CONTROLLER_NAMES, parse_box
+    from mwip_cosim.studies.sweep import sweep
 
     if workers < 1:
         raise argparse.ArgumentTypeError(f"--workers {workers}: need at least 1")
-    bar = None if quiet else _Progress(f"sweep of {samples} samples")
-    table = sweep(
-        fmus,
-        out,
-        samples,
-        seed=seed,
-        controllers=CONTROLLER_NAMES if controller == "all" else (controller,),
-        stop_time=stop_time,
-        step=step,
-        workers=workers,
-        scheduler=scheduler,
-        box=parse_box(box),
-        progress=None if bar is None else (lambda done, total: bar(done / total)),
-    )
+    controllers = CONTROLLER_NAMES if controller == "all" else (controller,)
+    ranges = parse_box(box)
+    with progress_bar(f"sweep of {samples} samples", samples * len(controllers), enabled=not quiet) as bar:
+        # In the order of sweep's parameters, which have these names.
+        table = sweep(fmus, out, samples, seed, controllers, stop_time, step, workers, scheduler, ranges, bar.count)
     import pandas as pd
 
     frame = pd.read_parquet(table)

@@ -22,7 +22,7 @@ class LqrController(ControllerSlave):
 
     description = (
         "LQR baseline of Ri et al., Math. Probl. Eng. 2014, 284216, Section 4: u = -K [omega_w, theta_b, omega_b], "
-        "K = [-43.141, -962.2, -255.2] (decimal points restored from the OCR, see EQUATIONS.md)."
+        "K = [-43.141, -962.2, -255.2] (decimal points restored from the OCR, see docs/equations.md)."
     )
 
     parameter_groups = (

@@ -32,7 +32,6 @@ Tolerances, against our Gauss-Seidel run (see :data:`TOLERANCES`):
 
 from __future__ import annotations
 
-import json
 import math
 import tempfile
 import time
@@ -132,29 +131,16 @@ class CrosscheckReport:
         return "; ".join(f"{run.master}: {f}" for run in self.runs for f in run.failures)
 
     def table(self) -> str:
-        """The side-by-side table, Markdown.
+        """The side-by-side table, Markdown (:func:`~mwip_cosim.reporting.crosscheck.crosscheck_table`).
 
         Returns
         -------
         str
             The table.
         """
-        head = (
-            "| master | exchange | late max\\|θb\\| (t ≥ 5 s) [rad] | vs ours | max\\|Δθb\\| [rad] "
-            "| max\\|Δθb\\|, t ≥ 5 s [rad] | max\\|Δu\\|, t ≥ 5 s [N·m] | wall [s] | agrees |\n"
-            "|---|---|---|---|---|---|---|---|---|"
-        )
-        rows = [head]
-        for run in self.runs:
-            c = run.checks
-            rel = c.get("late_rel")
-            rows.append(
-                f"| {run.master} | {run.exchange} | {run.late:.4e} | "
-                f"{'reference' if rel is None else f'{rel:+.2%}'} | {_fmt(c.get('theta_b_all'))} | "
-                f"{_fmt(c.get('theta_b_late'))} | {_fmt(c.get('u_late'))} | {run.wall_time:.2f} | "
-                f"{'no: ' + '; '.join(run.failures) if run.failures else 'yes'} |"
-            )
-        return "\n".join(rows)
+        from mwip_cosim.reporting.crosscheck import crosscheck_table
+
+        return crosscheck_table(self)
 
     def to_json(self) -> dict:
         """The report as plain data.
@@ -182,10 +168,6 @@ class CrosscheckReport:
                 for r in self.runs
             ],
         }
-
-
-def _fmt(value: float | None) -> str:
-    return "" if value is None else f"{value:.2e}"
 
 
 def _ours(fmus: str | Path, controller: str, stop_time: float, step: float, algorithm: str) -> MasterRun:
@@ -325,36 +307,7 @@ def crosscheck(
 
 
 def _write(report: CrosscheckReport, out: Path) -> None:
-    from mwip_cosim.reporting.files import atomic_write
-    from mwip_cosim.reporting.plots import plot_crosscheck
+    # Kept for the tests; the report is mwip_cosim.reporting.crosscheck's.
+    from mwip_cosim.reporting.crosscheck import write_crosscheck
 
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "crosscheck.json", lambda f: json.dump(report.to_json(), f, indent=2))
-    plot_crosscheck({r.master: (r.time, r.signals["plant.theta_b"]) for r in report.runs}, out / "crosscheck.png")
-    text = [
-        f"# Cross-check of the closed loop: {report.controller}, 0–{report.stop_time:g} s, h = {report.step:g} s",
-        "",
-        "The same FMU files in three masters; fmpy's runs the SSP package `closed_loop.ssp` written beside this file.",
-        "Every difference is measured against our Gauss-Seidel run (`mwip-cosim`).",
-        "",
-        report.table(),
-        "",
-        "Jacobi masters (libcosim, fmpy's `simulate_ssp`) give the plant the torque computed one step earlier: "
-        "a delay of h, which moves the transient and hardly the late precision. fmpy's master also feeds 0.0 "
-        "to every input at the first step; the controller has fixed its initial values at "
-        "`fmi2ExitInitializationMode` by then, from its input start values (bound in the SSP to the plant's "
-        "initial state).",
-        "",
-        f"Tolerances: late precision within {TOLERANCES['late_rel']:.0%}; max|Δθb| ≤ {TOLERANCES['theta_b_all']:g} "
-        f"rad over the run and ≤ {TOLERANCES['theta_b_late']:g} rad after 5 s; libcosim against our Jacobi run "
-        f"≤ {TOLERANCES['same_algorithm']:g} in every signal"
-        + (
-            f" (measured {next(r.checks['vs_our_jacobi'] for r in report.runs if 'vs_our_jacobi' in r.checks):.1e})."
-            if any("vs_our_jacobi" in r.checks for r in report.runs)
-            else "."
-        ),
-        "",
-        "![θb in every master](crosscheck.png)",
-        "",
-    ]
-    atomic_write(out / "crosscheck.md", lambda f: f.write("\n".join(text)))
+    write_crosscheck(report, out)

@@ -33,10 +33,10 @@ import numpy as np
 
 from mwip_cosim import __version__
 from mwip_cosim.reporting.files import atomic_write
-from mwip_cosim.scenario import CONTROLLER_OUTPUTS, CONTROLLERS, PLANT_FMU, STATES
+from mwip_cosim.scenario import CONTROLLER_OUTPUTS, CONTROLLERS, PAPER_STEP, PLANT_FMU, STATES
 
 #: Settings of the cross-check run.
-START_TIME, STOP_TIME, STEP_SIZE, REL_TOL = 0.0, 5.0, 1e-3, 1e-4
+START_TIME, STOP_TIME, STEP_SIZE, REL_TOL = 0.0, 5.0, PAPER_STEP, 1e-4
 
 PLANT_OUTPUTS = STATES
 CONTROLLER_INPUTS = STATES

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from collections.abc import Callable
@@ -43,3 +44,41 @@ def atomic_write(path: str | Path, write: Callable[[IO], object], binary: bool =
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (see :func:`atomic_write`), as it is: no newline is added.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Destination; its directory is created if needed.
+    text : str
+        The whole content.
+
+    Returns
+    -------
+    pathlib.Path
+        The written file.
+    """
+    return atomic_write(path, lambda f: f.write(text))
+
+
+def atomic_write_json(path: str | Path, data: object, newline: bool = False) -> Path:
+    """Write ``data`` as JSON indented by 2 to ``path`` atomically.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Destination; its directory is created if needed.
+    data : object
+        Plain data (dicts, lists, numbers, strings).
+    newline : bool, optional
+        End the file with a newline (the benchmark's and the sweep's files do, the paper's do not).
+
+    Returns
+    -------
+    pathlib.Path
+        The written file.
+    """
+    return atomic_write_text(path, json.dumps(data, indent=2) + ("\n" if newline else ""))

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mwip_cosim.reporting.files import atomic_write
+
 #: The four quantities of Figs. 2-5 of the paper: column suffix, label, unit.
 PAPER_QUANTITIES = (
     ("theta_b", r"$\theta_b$", "rad"),
@@ -23,6 +25,28 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_figure(fig: object, path: str | Path, dpi: int) -> Path:
+    """Write a figure as PNG atomically (a reader never sees half an image), then close it.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    path : str or pathlib.Path
+        PNG file; its directory is created if needed.
+    dpi : int
+        Resolution.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
+    path = atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi), binary=True)
+    _pyplot().close(fig)
+    return path
 
 
 def plot_closed_loop(
@@ -60,11 +84,7 @@ def plot_closed_loop(
     axes[0, 0].legend(loc="best", fontsize=8)
     if title:
         fig.suptitle(title)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 120)
 
 
 def plot_late_error(
@@ -113,11 +133,7 @@ def plot_late_error(
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title or rf"Late precision: $\theta_b$ after {t_from:g} s (axis of Fig. 6 of the paper)")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 120)
 
 
 def plot_comparison(
@@ -155,10 +171,7 @@ def plot_comparison(
     ax.set(xlabel="time [s]", ylabel=f"{label} [{unit}]", title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 110)
 
 
 def plot_study(
@@ -197,10 +210,7 @@ def plot_study(
     ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 110)
 
 
 def plot_crosscheck(runs: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str | Path) -> Path:
@@ -230,7 +240,4 @@ def plot_crosscheck(runs: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str
     for a in (ax, ax_d):
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 110)

@@ -26,7 +26,6 @@ master and the communication step, and optionally the verification suite per pro
 from __future__ import annotations
 
 import ctypes
-import json
 import re
 import shutil
 import statistics
@@ -35,15 +34,24 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 # The installed pythonfmu, imported before any FMU runs here: a pythonfmu FMU puts its bundled copy
 # (without the builder's binaries) on sys.path, and the first import wins (the builds here need it).
 import pythonfmu  # noqa: F401, E402
 
-from mwip_cosim.master import Connection, _Instance, simulate
-from mwip_cosim.reporting.files import atomic_write
-from mwip_cosim.scenario import CLOSED_LOOP, closed_loop_fmus
+from mwip_cosim.master import Connection, Instance, simulate
+from mwip_cosim.scenario import (
+    CLOSED_LOOP,
+    CONTROLLER_OUTPUTS,
+    FALL_OUTPUT,
+    PAPER_STEP,
+    PAPER_STOP_TIME,
+    PLANT_INPUTS,
+    STATES,
+    closed_loop_fmus,
+)
 
 #: The goals of the performance issues: (what, against, at most). ``what`` and ``against`` name
 #: measurements and the limit bounds the ratio of their medians; with ``against`` None, the limit is
@@ -100,13 +108,8 @@ ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))  # the stock runtime's d
 """
 
 _TRIVIAL_SPECS = {
-    "plant": ("MwipBenchTrivialPlant", ("u", "tau_ext"), ("theta_w", "omega_w", "theta_b", "omega_b"), ("fallen",)),
-    "controller": (
-        "MwipBenchTrivialController",
-        ("theta_w", "omega_w", "theta_b", "omega_b"),
-        ("u", "S", "tau_d1_hat", "tau_d2_hat", "v"),
-        (),
-    ),
+    "plant": ("MwipBenchTrivialPlant", PLANT_INPUTS, STATES, (FALL_OUTPUT,)),
+    "controller": ("MwipBenchTrivialController", STATES, CONTROLLER_OUTPUTS, ()),
 }
 
 
@@ -227,12 +230,11 @@ def raw_loop(fmus: dict[str, Path], stop_time: float, step: float) -> float:
         Seconds for the stepping loop.
     """
     log: list = []
-    p = _Instance("plant", fmus["plant"], log, False)
-    c = _Instance("controller", fmus["controller"], log, False)
+    p = Instance("plant", fmus["plant"], log, False)
+    c = Instance("controller", fmus["controller"], log, False)
     try:
-        state = ("theta_w", "omega_w", "theta_b", "omega_b")
-        x_vr = (ctypes.c_uint * 4)(*[p.variable(n).valueReference for n in state])
-        xin_vr = (ctypes.c_uint * 4)(*[c.variable(n).valueReference for n in state])
+        x_vr = (ctypes.c_uint * 4)(*[p.variable(n).valueReference for n in STATES])
+        xin_vr = (ctypes.c_uint * 4)(*[c.variable(n).valueReference for n in STATES])
         y_vr = (ctypes.c_uint * len(c.real_outputs))(*[v.valueReference for v in c.real_outputs])
         uin_vr = (ctypes.c_uint * 1)(p.variable("u").valueReference)
         f_vr = (ctypes.c_uint * 1)(p.variable("fallen").valueReference)
@@ -467,28 +469,113 @@ def pairs_loop(fmus_dir: Path, pairs: int, stop_time: float, step: float) -> flo
     return simulate(fmus, connections, stop_time=stop_time, step_size=step).wall_time
 
 
-def run_bench(
+@dataclass
+class BenchReport:
+    """What ``mwip-cosim bench`` measured; :meth:`to_json` is ``bench.json``.
+
+    Attributes
+    ----------
+    stop_time_s : float
+        Horizon of the main comparison [s].
+    step_s : float
+        Communication step [s].
+    steps : int
+        Steps of the main comparison.
+    repeats : int
+        Runs per measurement.
+    results : dict
+        Per master: ``median_s``, ``runs_s``, ``us_per_step``.
+    goals : list of dict
+        One per :data:`GOALS`: ``what``, ``against``, ``ratio`` or ``value``, ``goal``, ``met``.
+    wall_goal : dict
+        The scenario in about a second: ``goal_s``, ``measured_s``, ``met``.
+    c_host : dict
+        :func:`c_host_bench`.
+    scaling : dict
+        ``horizon``, ``pairs`` and ``step``: rows of ``wall_s`` and ``us_per_step``.
+    verification_wall_s : dict
+        Wall time of ``mwip-cosim verify`` per profile [s].
+    """
+
+    stop_time_s: float
+    step_s: float
+    steps: int
+    repeats: int
+    results: dict
+    goals: list
+    wall_goal: dict
+    c_host: dict
+    scaling: dict
+    verification_wall_s: dict
+
+    def analysis(self) -> dict:
+        """The derived figures the report explains the goals with.
+
+        Returns
+        -------
+        dict
+            ``against_raw_loop`` (each master's median over the raw loop's on the same FMUs),
+            ``master_overhead_us_per_step`` (ours over that raw loop), ``fmi_call_us`` (a call on trivial
+            FMUs, 7 per step), ``python_floor_s`` (math plus FMI calls over the scenario: no Python master
+            goes below it), and for the C host ``c_host_loop_us_per_step`` per runtime,
+            ``c_host_loop_gap_us``, ``c_host_calls_gap_us``, ``c_host_stock_over_ours`` per single call and
+            ``c_host_stock_exit_statuses`` (the non-zero ones).
+        """
+        res, n, c = self.results, self.steps, self.c_host
+        floor = res["raw ctypes loop, same FMUs"]["median_s"]
+        fmus_cost = res["raw ctypes loop, same FMUs"]["us_per_step"]
+        trivial = res["raw ctypes loop, trivial FMUs"]["us_per_step"]
+        math_cost = res["in-process loop, no FMI"]["us_per_step"]
+        ours, stock = c["calls"]["ours"], c["calls"]["stock"]
+        loop = {k: c["loop"][k]["wall_s"] / n * 1e6 for k, _ in RUNTIMES}
+        return {
+            "against_raw_loop": {name: r["median_s"] / floor for name, r in res.items()},
+            "master_overhead_us_per_step": res["mwip-cosim"]["us_per_step"] - fmus_cost,
+            "fmi_call_us": trivial / 7,
+            "python_floor_s": (math_cost + trivial) * n * 1e-6,
+            "c_host_loop_us_per_step": loop,
+            "c_host_loop_gap_us": loop["stock"] - loop["ours"],
+            # Per step the loop makes 2 doStep, 2 getReal (4 values, 1 value) and 2 setReal (4 values,
+            # 1 value): twice each single call, roughly.
+            "c_host_calls_gap_us": 2 * sum(stock[k] - ours[k] for k, _ in C_HOST_CALLS),
+            "c_host_stock_over_ours": {k: stock[k] / ours[k] for k, _ in C_HOST_CALLS},
+            "c_host_stock_exit_statuses": sorted(
+                {s for k in ("calls", "loop") for s in c[k]["stock"]["exit_statuses"] if s}
+            ),
+        }
+
+    def to_json(self) -> dict:
+        """The report as plain data (``bench.json``): the measurements, then their :meth:`analysis`.
+
+        Returns
+        -------
+        dict
+            The fields, and ``analysis``.
+        """
+        return asdict(self) | {"analysis": self.analysis()}
+
+
+def measure_bench(
     fmus_dir: str | Path,
-    out: str | Path = "reports/perf",
-    repeats: int = 3,
-    stop_time: float = 30.0,
-    step: float = 1e-3,
+    repeats: int,
+    stop_time: float,
+    step: float,
     verify_profiles: tuple[str, ...] = (),
     progress: Callable[[str], None] | None = None,
-) -> dict:
-    """Measure every master on the same FMUs and write ``bench.json``, ``bench.md``, ``bench.png``.
+) -> BenchReport:
+    """Measure every master on the same FMUs, then the scaling and (optionally) the verification profiles.
+
+    The defaults (3 repeats, the paper's 30 s at 1 ms) are :func:`run_bench`'s.
 
     Parameters
     ----------
     fmus_dir : str or pathlib.Path
         Directory of the built FMUs.
-    out : str or pathlib.Path, optional
-        Output directory.
-    repeats : int, optional
+    repeats : int
         Runs per measurement; medians are reported.
-    stop_time : float, optional
+    stop_time : float
         Horizon of the main comparison [s].
-    step : float, optional
+    step : float
         Communication step [s].
     verify_profiles : tuple of str, optional
         Also time ``mwip-cosim verify --profile P`` for each (minutes).
@@ -497,8 +584,8 @@ def run_bench(
 
     Returns
     -------
-    dict
-        The measurements (as written to ``bench.json``).
+    BenchReport
+        The measurements.
     """
     from mwip_cosim.interop.libcosim import simulate_libcosim
     from mwip_cosim.interop.ssp import export_ssp, simulate_ssp_fmpy
@@ -506,8 +593,7 @@ def run_bench(
     from mwip_cosim.scenario import simulate_closed_loop
 
     say = progress or (lambda line: None)
-    fmus_dir, out = Path(fmus_dir), Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    fmus_dir = Path(fmus_dir)
     n = round(stop_time / step)
     results: dict[str, dict] = {}
 
@@ -596,21 +682,38 @@ def run_bench(
         value = measured[what] if against is None else measured[what] / measured[against]
         key = "value" if against is None else "ratio"
         goals.append({"what": what, "against": against, key: value, "goal": limit, "met": value <= limit})
-    report = {
-        "stop_time_s": stop_time,
-        "step_s": step,
-        "steps": n,
-        "repeats": repeats,
-        "results": results,
-        "goals": goals,
-        "wall_goal": {"goal_s": 1.0, "measured_s": ours, "met": ours <= 1.0},
-        "c_host": c_host,
-        "scaling": scaling,
-        "verification_wall_s": verification,
-    }
-    atomic_write(out / "bench.json", lambda f: f.write(json.dumps(report, indent=2) + "\n"))
-    atomic_write(out / "bench.md", lambda f: f.write(bench_markdown(report)))
-    _plot(report, out / "bench.png")
+    wall_goal = {"goal_s": 1.0, "measured_s": ours, "met": ours <= 1.0}
+    return BenchReport(stop_time, step, n, repeats, results, goals, wall_goal, c_host, scaling, verification)
+
+
+def run_bench(
+    fmus_dir: str | Path,
+    out: str | Path = "reports/perf",
+    repeats: int = 3,
+    stop_time: float = PAPER_STOP_TIME,
+    step: float = PAPER_STEP,
+    verify_profiles: tuple[str, ...] = (),
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """:func:`measure_bench`, then write ``bench.json``, ``bench.md``, ``bench.png`` (:mod:`~.reporting.bench`).
+
+    Parameters
+    ----------
+    fmus_dir, repeats, stop_time, step, verify_profiles, progress
+        As for :func:`measure_bench`.
+    out : str or pathlib.Path, optional
+        Output directory.
+
+    Returns
+    -------
+    dict
+        The measurements, as written to ``bench.json`` (:meth:`BenchReport.to_json`).
+    """
+    # The one place the benchmark meets its rendering: the study measures, mwip_cosim.reporting writes.
+    from mwip_cosim.reporting.bench import write_bench
+
+    report = measure_bench(fmus_dir, repeats, stop_time, step, verify_profiles, progress).to_json()
+    write_bench(report, out)
     return report
 
 
@@ -618,161 +721,3 @@ def _timed(run: Callable[[], object]) -> float:
     t0 = time.perf_counter()
     run()
     return time.perf_counter() - t0
-
-
-def bench_markdown(report: dict) -> str:
-    """The report as Markdown: per-step costs, the goals, the C host's measurements, the scaling tables.
-
-    Parameters
-    ----------
-    report : dict
-        A value of :func:`run_bench`.
-
-    Returns
-    -------
-    str
-        The text.
-    """
-    n, res = report["steps"], report["results"]
-    floor = res["raw ctypes loop, same FMUs"]["median_s"]
-    lines = [
-        f"# Benchmark: {report['stop_time_s']:g} s at h = {report['step_s'] * 1e3:g} ms ({n} steps), "
-        f"median of {report['repeats']}",
-        "",
-        "| what | wall [s] | per step [µs] | against the raw loop on the same FMUs |",
-        "|---|---|---|---|",
-    ]
-    for name, r in res.items():
-        lines.append(f"| {name} | {r['median_s']:.3f} | {r['us_per_step']:.1f} | {r['median_s'] / floor:.2f}× |")
-    c = report["c_host"]
-    stock_call = {f"C host {label}, our runtime": c["calls"]["stock"][k] for k, label in C_HOST_CALLS}
-    lines += ["", "| goal | measured | met |", "|---|---|---|"]
-    for g in report["goals"]:
-        if g["against"] is None:
-            what = f"{g['what']}: ≤ {g['goal']:g} µs per call"
-            measured = f"{g['value']:.2f} µs (stock: {stock_call[g['what']]:.2f} µs)"
-        elif g["goal"] >= 1:
-            what, measured = f"{g['what']} against {g['against']}: ≤ {g['goal']:.2f}×", f"{g['ratio']:.2f}×"
-        else:
-            what = f"{g['what']} against {g['against']}: ≥ {1 / g['goal']:.0f}× faster"
-            measured = f"{1 / g['ratio']:.2f}× faster"
-        lines.append(f"| {what} | {measured} | {'yes' if g['met'] else 'no'} |")
-    w = report["wall_goal"]
-    lines.append(
-        f"| the scenario in about {w['goal_s']:g} s | {w['measured_s']:.2f} s | {'yes' if w['met'] else 'no'} |"
-    )
-    fmus_cost = res["raw ctypes loop, same FMUs"]["us_per_step"]
-    trivial = res["raw ctypes loop, trivial FMUs"]["us_per_step"]
-    math_cost = res["in-process loop, no FMI"]["us_per_step"]
-    ours = res["mwip-cosim"]["us_per_step"]
-    lines += [
-        "",
-        "Why a goal is or is not met:",
-        "",
-        f"- Our master costs {ours - fmus_cost:.1f} µs per step over the raw loop on the same FMUs "
-        f"({fmus_cost:.1f} µs): the FMUs are almost all of it.",
-        f"- The FMUs' cost is the math ({math_cost:.1f} µs per step in plain Python, measured by the in-process "
-        f"loop) plus the FMI bridge, our runtime called through ctypes ({trivial:.1f} µs for the 7 calls of a step "
-        f"on trivial FMUs, about {trivial / 7:.1f} µs per call), plus the adapters. No Python master can go below "
-        f"their sum with these FMUs: {(math_cost + trivial) * n * 1e-6:.2f} s for the scenario.",
-        f"- Against fmpy's `simulate_ssp` ({res['fmpy simulate_ssp']['us_per_step']:.1f} µs): the ratio of two "
-        "masters that run the same FMUs is at most (their overhead + FMUs) / (our overhead + FMUs); the FMUs' share "
-        "bounds it.",
-        f"- libcosim in the calling thread ({res['libcosim']['us_per_step']:.1f} µs) runs its loop in C++ and sits on "
-        f"the same floor as ours; with its default worker threads it costs "
-        f"{res['libcosim, worker threads']['us_per_step']:.1f} µs, the thread hand-off. We run it in the calling "
-        "thread because in a worker thread an FMU error aborts the process (see the README).",
-        _c_host_why(report),
-    ]
-    lines += _c_host_markdown(report)
-    for key, label in (("horizon", "stop_time_s"), ("pairs", "pairs"), ("step", "step_s")):
-        lines += ["", f"Scaling against {key}:", "", f"| {label} | wall [s] | per step [µs] |", "|---|---|---|"]
-        lines += [f"| {r[label]:g} | {r['wall_s']:.3f} | {r['us_per_step']:.1f} |" for r in report["scaling"][key]]
-    if report["verification_wall_s"]:
-        lines += ["", "| verify profile | wall [s] |", "|---|---|"]
-        lines += [f"| {p} | {s:.1f} |" for p, s in report["verification_wall_s"].items()]
-    return "\n".join(lines) + "\n"
-
-
-def _c_host_why(report: dict) -> str:
-    c, n = report["c_host"], report["steps"]
-    ours, stock = c["calls"]["ours"], c["calls"]["stock"]
-    per_step = {k: c["loop"][k]["wall_s"] / n * 1e6 for k, _ in RUNTIMES}
-    # Per step the loop makes 2 doStep, 2 getReal (4 values, 1 value) and 2 setReal (4 values, 1 value):
-    # twice each single call, roughly.
-    calls_gap = 2 * sum(stock[k] - ours[k] for k, _ in C_HOST_CALLS)
-    return (
-        f"- In the C host, our runtime's own cost on trivial FMUs is {ours['getReal4_us']:.2f} µs for getReal of 4, "
-        f"{ours['setReal1_us']:.2f} µs for setReal of 1 and {ours['doStep_us']:.2f} µs for doStep (stock: "
-        f"{stock['getReal4_us']:.2f}, {stock['setReal1_us']:.2f}, {stock['doStep_us']:.2f} µs): the call into the "
-        f"slave's Python method and back, nothing else. The scenario's loop costs {per_step['ours']:.1f} µs per step "
-        f"with our runtime and {per_step['stock']:.1f} µs with the stock one. The FMUs' Python code is the same in "
-        f"both, so the {per_step['stock'] - per_step['ours']:.1f} µs between them are the two runtimes' cost of the 6 "
-        f"calls of a step (the single-call differences above suggest about {calls_gap:.0f} µs); the math, paid by "
-        "both, bounds the ratio."
-    )
-
-
-def _c_host_markdown(report: dict) -> list[str]:
-    c, n = report["c_host"], report["steps"]
-    lines = [
-        "",
-        f"C host (`fmi_host`, no Python in its process), median of {report['repeats']}: our runtime with PATH only; "
-        "pythonfmu 0.7's stock runtime with libpython preloaded, on FMUs built from the same sources for this "
-        "comparison only.",
-        "",
-        f"| single call, trivial plant ({c['calls_per_measurement']} calls) | our runtime [µs] | stock runtime [µs] "
-        "| stock / ours |",
-        "|---|---|---|---|",
-    ]
-    ours, stock = c["calls"]["ours"], c["calls"]["stock"]
-    lines += [f"| {label} | {ours[k]:.3f} | {stock[k]:.3f} | {stock[k] / ours[k]:.1f}× |" for k, label in C_HOST_CALLS]
-    lines += [
-        "",
-        f"| the loop, {report['stop_time_s']:g} s at {report['step_s'] * 1e3:g} ms | wall [s] | per step [µs] "
-        "| late max abs theta_b [rad] | theta_b(end) [rad] | exit statuses |",
-        "|---|---|---|---|---|---|",
-    ]
-    for key, label in RUNTIMES:
-        r = c["loop"][key]
-        statuses = ", ".join(str(s) for s in r["exit_statuses"])
-        lines.append(
-            f"| {label} | {r['wall_s']:.3f} | {r['wall_s'] / n * 1e6:.1f} | {r['late_max_abs_theta_b']:.9e} "
-            f"| {r['theta_b_end']:.9e} | {statuses} |"
-        )
-    lines += [
-        "",
-        f"The late errors of the two runtimes differ by {c['late_max_abs_theta_b_relative_difference']:.1e} "
-        f"(relative), the final angles by {c['theta_b_end_relative_difference']:.1e}.",
-    ]
-    aborted = sorted({s for k in ("calls", "loop") for s in c[k]["stock"]["exit_statuses"] if s})
-    if aborted:
-        lines.append(
-            f"Stock runs exited with {', '.join(map(str, aborted))} (SIGABRT) after complete output: the stock "
-            "runtime aborts at process exit (heap corruption in its library destructor); their numbers are kept."
-        )
-    return lines
-
-
-def _plot(report: dict, path: Path) -> None:
-    from mwip_cosim.reporting.plots import _pyplot
-
-    plt = _pyplot()
-    fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
-    names = list(report["results"])
-    costs = [report["results"][k]["us_per_step"] for k in names]
-    ax.barh(names, costs, color=[f"C{i}" for i in range(len(names))])
-    ax.set(xlabel="cost per communication step [µs]", title="Per-step cost (median)")
-    ax.invert_yaxis()
-    pairs = report["scaling"]["pairs"]
-    unit = report["scaling"]["horizon"][0]["stop_time_s"]
-    ax_s.plot([r["pairs"] for r in pairs], [r["wall_s"] for r in pairs], "o-", label=f"pairs ({unit:g} s each)")
-    horizon = report["scaling"]["horizon"]
-    ax_s.plot(
-        [r["stop_time_s"] / unit for r in horizon], [r["wall_s"] for r in horizon], "s-", label=f"horizon / {unit:g} s"
-    )
-    ax_s.set(xlabel=f"pairs, or horizon in units of {unit:g} s", ylabel="wall [s]", title="Linear scaling")
-    ax_s.grid(alpha=0.3)
-    ax_s.legend()
-    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
-    plt.close(fig)

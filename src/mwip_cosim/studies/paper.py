@@ -9,9 +9,9 @@ boundary layer.
 
 from __future__ import annotations
 
-import json
 import platform
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,11 +19,9 @@ import numpy as np
 from mwip.core import TSMC_GAINS
 from mwip_cosim import __version__
 from mwip_cosim.build import ensure_fmus
-from mwip_cosim.master import CosimError, write_csv
+from mwip_cosim.master import CosimError, CosimResult
 from mwip_cosim.reference.continuous import simulate_reference
-from mwip_cosim.reporting.files import atomic_write
-from mwip_cosim.reporting.plots import plot_closed_loop, plot_comparison, plot_late_error, plot_study
-from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME, simulate_closed_loop
+from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME, STATES, simulate_closed_loop
 from mwip_cosim.scenario.metrics import late_max_abs, trajectory_metrics
 
 DEFAULT_OUT = Path("reports") / "paper"
@@ -37,7 +35,7 @@ STABLE_LATE_ERROR = 0.05
 
 
 def _columns(result) -> dict[str, np.ndarray]:
-    cols = {key: result[f"plant.{key}"] for key in ("theta_w", "omega_w", "theta_b", "omega_b")}
+    cols = {key: result[f"plant.{key}"] for key in STATES}
     cols["u"] = result["controller.u"]
     return cols
 
@@ -53,50 +51,6 @@ def _stable(result) -> bool:
     return (
         not result["plant.fallen"].any() and late_max_abs(result["time"], result["plant.theta_b"]) < STABLE_LATE_ERROR
     )
-
-
-class StudyProgress:
-    """A progress bar on stderr for the studies: in place on a terminal, one line per run otherwise.
-
-    Parameters
-    ----------
-    total : int
-        Expected number of runs (the bisection adds a few; the bar stretches).
-    enabled : bool
-        Print nothing if False.
-    """
-
-    def __init__(self, total: int, enabled: bool = True) -> None:
-        import sys
-
-        self.total, self.done, self.enabled = total, 0, enabled
-        self.stream = sys.stderr
-        self.tty = self.stream.isatty()
-
-    def __call__(self, what: str) -> None:
-        """Count one finished run.
-
-        Parameters
-        ----------
-        what : str
-            What the run was.
-        """
-        self.done += 1
-        self.total = max(self.total, self.done)
-        if not self.enabled:
-            return
-        width = 30
-        filled = round(width * self.done / self.total)
-        line = f"studies [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} {what}"
-        if self.tty:
-            print("\r" + line[:110].ljust(110), end="", file=self.stream, flush=True)
-        else:
-            print(line, file=self.stream, flush=True)
-
-    def close(self) -> None:
-        """End the bar's line."""
-        if self.enabled and self.tty:
-            print(file=self.stream, flush=True)
 
 
 def largest_stable_step(
@@ -116,7 +70,7 @@ def largest_stable_step(
     stop_time : float
         Horizon [s].
     tick : callable, optional
-        Called after each run (a :class:`StudyProgress`).
+        Receives one line per finished run (:class:`~mwip_cosim.reporting.progress.Progress`).
 
     Returns
     -------
@@ -157,6 +111,327 @@ def largest_stable_step(
     }
 
 
+#: Runs the two studies make, for the progress bar (the bisections' 12 each are a guess; the bar stretches).
+STUDY_RUNS = 2 * len(STUDY_STEPS_MS) + 2 * 12 + 2 * len(STUDY_PHI)
+
+
+class PaperRunError(CosimError):
+    """A co-simulation of the paper's scenario stopped early; it carries the runs so far for the record.
+
+    Parameters
+    ----------
+    controller : str
+        The controller whose run stopped.
+    result : CosimResult
+        Its partial trajectory.
+    finished : dict of str to CosimResult
+        The controllers' runs that completed before it.
+    """
+
+    def __init__(self, controller: str, result: CosimResult, finished: dict[str, CosimResult]) -> None:
+        super().__init__(f"{controller}: {result.message}")
+        self.controller, self.result, self.finished = controller, result, finished
+
+
+@dataclass
+class PaperResult:
+    """The paper's scenario through the FMUs, with its references and studies: what ``mwip-cosim paper`` reports.
+
+    Attributes
+    ----------
+    step : float
+        Communication step [s].
+    stop_time : float
+        End time [s].
+    runs : dict of str to CosimResult
+        The co-simulation of each of :data:`CONTROLLERS`.
+    reference : dict of str to numpy.ndarray
+        The continuous-time TSMC-NDO loop on the co-simulation's time points (``theta_w`` ... ``u``).
+    reference_tsmc : dict of str to numpy.ndarray
+        The same for the TSMC loop.
+    metrics : dict of str to dict
+        :func:`~.scenario.metrics.trajectory_metrics` of each controller (with ``fallen`` and ``u0``) and of
+        the two references (``"tsmc-ndo reference"``, ``"tsmc reference"``).
+    step_study : dict or None
+        Per controller (``tsmc-ndo``, ``tsmc``): the late error at each of :data:`STUDY_STEPS_MS`, the
+        continuous-time one, and :func:`largest_stable_step`; None if not run.
+    phi_study : dict or None
+        Per controller: the late error and the fall at each of :data:`STUDY_PHI`; None if not run.
+    """
+
+    step: float
+    stop_time: float
+    runs: dict[str, CosimResult]
+    reference: dict[str, np.ndarray]
+    reference_tsmc: dict[str, np.ndarray]
+    metrics: dict[str, dict]
+    step_study: dict | None = None
+    phi_study: dict | None = None
+
+    @property
+    def time(self) -> np.ndarray:
+        """The communication points [s] (shared by every run and both references)."""
+        return self.runs["tsmc-ndo"]["time"]
+
+    def columns(self, controller: str) -> dict[str, np.ndarray]:
+        """The four states and ``u`` of one controller's run, by their plain names.
+
+        Parameters
+        ----------
+        controller : str
+            One of :data:`CONTROLLERS`.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``theta_w``, ``omega_w``, ``theta_b``, ``omega_b``, ``u``.
+        """
+        return _columns(self.runs[controller])
+
+    def findings(self) -> dict:
+        """The comparisons the report states: orderings, ratios and the verdicts set beside the paper.
+
+        Returns
+        -------
+        dict
+            ``late_max_abs_theta_b`` per controller, ``fig2_agrees`` (LQR worst, then TSMC, then TSMC-NDO),
+            ``tsmc_over_tsmc_ndo``, ``fig6_agrees``, and with the boundary-layer study
+            ``phi_growth`` per controller, ``phi_tsmc_over_tsmc_ndo_at_largest`` and ``phi_supports_claim``.
+        """
+        late = {k: self.metrics[k]["late_max_abs_theta_b"] for k in CONTROLLERS}
+        found = {
+            "late_max_abs_theta_b": late,
+            "fig2_agrees": late["lqr"] > late["tsmc"] > late["tsmc-ndo"],
+            "tsmc_over_tsmc_ndo": late["tsmc"] / late["tsmc-ndo"],
+            # Fig. 6: TSMC on the paper's +-0.015 rad axis (to 0.016 rad), TSMC-NDO at least 5x smaller.
+            "fig6_agrees": late["tsmc"] <= 0.016 and late["tsmc-ndo"] < late["tsmc"] / 5,
+        }
+        if self.phi_study:
+            n, t = self.phi_study["tsmc-ndo"], self.phi_study["tsmc"]
+            found["phi_growth"] = {
+                k: rows[-1]["late_max_abs_theta_b"] / rows[0]["late_max_abs_theta_b"]
+                for k, rows in self.phi_study.items()
+            }
+            found["phi_tsmc_over_tsmc_ndo_at_largest"] = t[-1]["late_max_abs_theta_b"] / n[-1]["late_max_abs_theta_b"]
+            # The claim: TSMC-NDO at the largest phi still beats TSMC at the smallest.
+            found["phi_supports_claim"] = n[-1]["late_max_abs_theta_b"] < t[0]["late_max_abs_theta_b"]
+        return found
+
+    def summary(self, files: list[str] | None = None) -> dict:
+        """The JSON summary (``summary.json``): scenario, TSMC-NDO against its reference, every controller, studies.
+
+        Parameters
+        ----------
+        files : list of str, optional
+            The files of the report, listed under ``files`` if given.
+
+        Returns
+        -------
+        dict
+            ``scenario``, ``metrics``, ``controllers``, ``step_study``, ``phi_study``, ``wall_time_s``,
+            ``files``, ``versions``, ``findings``.
+        """
+        m = self.metrics["tsmc-ndo"]
+        late, late_ref = m["late_max_abs_theta_b"], self.metrics["tsmc-ndo reference"]["late_max_abs_theta_b"]
+        theta_b = self.runs["tsmc-ndo"]["plant.theta_b"]
+        summary = {
+            "scenario": {
+                "theta_b0_deg": -10.0,
+                "tau_ex": "100 sin(2 t + pi/2) N.m",
+                "stop_time": self.stop_time,
+                "step": self.step,
+                "algorithm": "gauss-seidel",
+            },
+            "metrics": {
+                "late_max_abs_theta_b": late,
+                "late_max_abs_theta_b_reference": late_ref,
+                "late_ratio_to_reference": late / late_ref,
+                "max_abs_theta_b_error_vs_reference": float(np.max(np.abs(theta_b - self.reference["theta_b"]))),
+                "max_abs_u": m["max_abs_u"],
+                "omega_w_at_end": m["omega_w_end"],
+                "fallen": m["fallen"],
+            },
+            "controllers": self.metrics,
+            "step_study": self.step_study,
+            "phi_study": self.phi_study,
+            "wall_time_s": {c: self.runs[c].wall_time for c in CONTROLLERS},
+        }
+        if files is not None:
+            summary["files"] = files
+        summary["versions"] = {"mwip-cosim": __version__, "python": platform.python_version()}
+        summary["findings"] = self.findings()
+        return summary
+
+    def to_json(self) -> dict:
+        """The summary without the file list (see :meth:`summary`).
+
+        Returns
+        -------
+        dict
+            Plain data.
+        """
+        return self.summary()
+
+
+def _metrics(t: np.ndarray, columns: dict[str, np.ndarray]) -> dict:
+    return trajectory_metrics(t, columns["theta_b"], columns["u"], columns["omega_w"])
+
+
+def step_study(
+    fmus: Path,
+    runs: dict[str, CosimResult],
+    references: dict[str, dict[str, np.ndarray]],
+    step: float,
+    stop_time: float,
+    tick: Callable[[str], None] | None = None,
+) -> dict:
+    """The late error against the communication step, and the largest stable step, for TSMC-NDO and TSMC.
+
+    Parameters
+    ----------
+    fmus : pathlib.Path
+        FMU directory.
+    runs : dict of str to CosimResult
+        The runs at ``step`` (reused where a study step equals it).
+    references : dict of str to dict
+        The continuous-time loop of each controller (``theta_b`` at least).
+    step : float
+        The scenario's communication step [s].
+    stop_time : float
+        Horizon [s].
+    tick : callable, optional
+        Receives one line per finished run.
+
+    Returns
+    -------
+    dict
+        Per controller: ``steps`` (``step_ms``, ``late_max_abs_theta_b``),
+        ``continuous_time_late_max_abs_theta_b`` and the keys of :func:`largest_stable_step`.
+    """
+    tick = tick or (lambda line: None)
+    study = {}
+    for controller, reference in references.items():
+        t = runs[controller]["time"]
+        rows = []
+        for h_ms in STUDY_STEPS_MS:
+            h = h_ms * 1e-3
+            r = runs[controller] if abs(h - step) < 1e-15 else _run(fmus, controller, h, stop_time)
+            rows.append({"step_ms": h_ms, "late_max_abs_theta_b": late_max_abs(r["time"], r["plant.theta_b"])})
+            tick(f"{controller}: h = {h_ms:g} ms, late max|theta_b| = {rows[-1]['late_max_abs_theta_b']:.2e} rad")
+        study[controller] = {
+            "steps": rows,
+            "continuous_time_late_max_abs_theta_b": late_max_abs(t, reference["theta_b"]),
+            **largest_stable_step(fmus, controller, stop_time, tick),
+        }
+    return study
+
+
+def phi_study(
+    fmus: Path, step: float, stop_time: float, tick: Callable[[str], None] | None = None
+) -> dict[str, list[dict]]:
+    """The late error against the boundary layer phi, for TSMC-NDO and TSMC.
+
+    Parameters
+    ----------
+    fmus, step, stop_time, tick
+        As for :func:`step_study`.
+
+    Returns
+    -------
+    dict of str to list of dict
+        Per controller, one row per :data:`STUDY_PHI`: ``phi``, ``late_max_abs_theta_b``, ``fallen``.
+    """
+    tick = tick or (lambda line: None)
+    study = {}
+    for controller in ("tsmc-ndo", "tsmc"):
+        rows = []
+        for phi in STUDY_PHI:
+            r = _run(fmus, controller, step, stop_time, {"controller.phi": phi})
+            late = late_max_abs(r["time"], r["plant.theta_b"])
+            rows.append({"phi": phi, "late_max_abs_theta_b": late, "fallen": bool(r["plant.fallen"][-1])})
+            tick(f"{controller}: phi = {phi:g}, late max|theta_b| = {late:.2e} rad")
+        study[controller] = rows
+    return study
+
+
+def paper_scenario(
+    fmus: str | Path,
+    step: float = PAPER_STEP,
+    stop_time: float = PAPER_STOP_TIME,
+    progress: Callable[[float], None] | None = None,
+) -> PaperResult:
+    """Co-simulate the paper's scenario for the three controllers; compute the references and the metrics.
+
+    Parameters
+    ----------
+    fmus : str or pathlib.Path
+        Directory of the built FMUs (:func:`~.build.ensure_fmus`).
+    step : float, optional
+        Communication step [s].
+    stop_time : float, optional
+        End time [s].
+    progress : callable, optional
+        Receives the fraction of the TSMC-NDO co-simulation done.
+
+    Returns
+    -------
+    PaperResult
+        Without the studies (:func:`paper_studies` adds them).
+
+    Raises
+    ------
+    PaperRunError
+        If a co-simulation stops early (with the runs so far).
+    """
+    runs: dict[str, CosimResult] = {}
+    for controller in CONTROLLERS:
+        r = simulate_closed_loop(
+            fmus, controller, stop_time=stop_time, step=step, progress=progress if controller == "tsmc-ndo" else None
+        )
+        if not r.completed:
+            raise PaperRunError(controller, r, runs)
+        runs[controller] = r
+    t = runs["tsmc-ndo"]["time"]
+    ref = simulate_reference(t).columns
+    ref_tsmc = simulate_reference(t, tsmc=TSMC_GAINS).columns
+    metrics = {
+        c: _metrics(t, cols) | {"fallen": bool(runs[c]["plant.fallen"][-1]), "u0": float(cols["u"][0])}
+        for c, cols in ((c, _columns(runs[c])) for c in CONTROLLERS)
+    }
+    metrics["tsmc-ndo reference"] = _metrics(t, ref) | {"fallen": False}
+    metrics["tsmc reference"] = _metrics(t, ref_tsmc) | {"fallen": False}
+    return PaperResult(step, stop_time, runs, ref, ref_tsmc, metrics)
+
+
+def paper_studies(result: PaperResult, fmus: str | Path, tick: Callable[[str], None] | None = None) -> PaperResult:
+    """Add the communication-step and boundary-layer studies (a few minutes) to a :func:`paper_scenario` result.
+
+    Parameters
+    ----------
+    result : PaperResult
+        The scenario's result; its ``step_study`` and ``phi_study`` are set.
+    fmus : str or pathlib.Path
+        Directory of the built FMUs.
+    tick : callable, optional
+        Receives one line per finished run (about :data:`STUDY_RUNS` of them).
+
+    Returns
+    -------
+    PaperResult
+        ``result``.
+
+    Raises
+    ------
+    CosimError
+        If a run of the studies stops early.
+    """
+    fmus, step, stop_time = Path(fmus), result.step, result.stop_time
+    references = {"tsmc-ndo": result.reference, "tsmc": result.reference_tsmc}
+    result.step_study = step_study(fmus, result.runs, references, step, stop_time, tick)
+    result.phi_study = phi_study(fmus, step, stop_time, tick)
+    return result
+
+
 def run_paper(
     out: str | Path = DEFAULT_OUT,
     fmus_dir: str | Path = DEFAULT_FMUS,
@@ -166,7 +441,9 @@ def run_paper(
     quiet: bool = False,
     studies: bool = True,
 ) -> dict:
-    """Co-simulate the paper's scenario for the three controllers; write figures 2-6, metrics and the studies.
+    """Build the FMUs if needed, run :func:`paper_scenario` and :func:`paper_studies`, and write their report.
+
+    The report is :mod:`mwip_cosim.reporting.paper`'s: figures 2-6, trajectories, metrics, studies, summaries.
 
     Parameters
     ----------
@@ -174,14 +451,10 @@ def run_paper(
         Output directory (default ``reports/paper``).
     fmus_dir : str or pathlib.Path, optional
         FMU directory; the FMUs are built there if missing or stale.
-    step : float, optional
-        Communication step [s].
-    stop_time : float, optional
-        End time [s].
-    progress : callable, optional
-        Receives the fraction of the TSMC-NDO co-simulation done.
+    step, stop_time, progress
+        As for :func:`paper_scenario`.
     quiet : bool, optional
-        No build or study lines.
+        No build lines and no progress bar for the studies.
     studies : bool, optional
         Also run the communication-step and boundary-layer studies (a few minutes).
 
@@ -193,276 +466,40 @@ def run_paper(
     Raises
     ------
     CosimError
-        If a co-simulation stops early.
+        If a co-simulation stops early (the scenario's partial trajectory is written as ``out/CONTROLLER.csv``).
     """
+    # The one place the study meets its rendering: studies compute, mwip_cosim.reporting writes. The
+    # scenario's report is written before the studies run, so that it is there even if they fail.
+    from mwip_cosim.reporting.paper import write_scenario, write_studies, write_summary, write_trajectories
+    from mwip_cosim.reporting.progress import progress as progress_bar
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fmus = ensure_fmus(fmus_dir, quiet=quiet)
-    results, cols = {}, {}
-    for controller in CONTROLLERS:
-        csv = out / f"{controller}.csv"
-        r = simulate_closed_loop(
-            fmus,
-            controller,
-            stop_time=stop_time,
-            step=step,
-            output=csv,
-            progress=progress if controller == "tsmc-ndo" else None,
-        )
-        if not r.completed:
-            raise CosimError(f"{controller}: {r.message} (partial result in {csv})")
-        results[controller], cols[controller] = r, _columns(r)
-    t = results["tsmc-ndo"]["time"]
-    ref = simulate_reference(t).columns
-    ref_tsmc = simulate_reference(t, tsmc=TSMC_GAINS).columns
-    write_csv(out / "reference.csv", ["time", *ref], np.column_stack([t, *ref.values()]))
-    write_csv(out / "reference_tsmc.csv", ["time", *ref_tsmc], np.column_stack([t, *ref_tsmc.values()]))
-
-    runs = {LABELS[c]: (t, cols[c]) for c in CONTROLLERS}
-    figures = {
-        "fig2_theta_b.png": ("theta_b", r"$\theta_b$", "rad", "Fig. 2: body inclination angle"),
-        "fig3_omega_b.png": ("omega_b", r"$\dot\theta_b$", "rad/s", "Fig. 3: body angular velocity"),
-        "fig4_omega_w.png": ("omega_w", r"$\dot\theta_w$", "rad/s", "Fig. 4: wheel angular velocity"),
-        "fig5_u.png": ("u", "$u$", "N·m", "Fig. 5: control torque"),
-    }
-    for name, (key, label, unit, title) in figures.items():
-        plot_comparison(runs, key, label, unit, f"{title}, paper scenario, h = {step * 1e3:g} ms", out / name)
-    plot_late_error(
-        t, cols["tsmc"]["theta_b"], t, cols["tsmc-ndo"]["theta_b"], out / "fig6_tracking_error.png",
-        label=LABELS["tsmc"], ref_label=LABELS["tsmc-ndo"],
-        title=r"Fig. 6: $\theta_b$ tracking error, TSMC against TSMC-NDO, 5-30 s",
-    )  # fmt: skip
-    plot_closed_loop(
-        {f"co-simulation, h = {step * 1e3:g} ms": (t, cols["tsmc-ndo"]), "continuous-time reference": (t, ref)},
-        out / "closed_loop.png",
-        title="TSMC-NDO, paper scenario: θb(0) = −10°, τex = 100 sin(2t + π/2) N·m",
-    )
-    plot_late_error(t, cols["tsmc-ndo"]["theta_b"], t, ref["theta_b"], out / "theta_b_late.png")
-
-    metrics = {
-        c: trajectory_metrics(t, cols[c]["theta_b"], cols[c]["u"], cols[c]["omega_w"])
-        | {"fallen": bool(results[c]["plant.fallen"][-1]), "u0": float(cols[c]["u"][0])}
-        for c in CONTROLLERS
-    }
-    metrics["tsmc-ndo reference"] = trajectory_metrics(t, ref["theta_b"], ref["u"], ref["omega_w"]) | {"fallen": False}
-    metrics["tsmc reference"] = trajectory_metrics(t, ref_tsmc["theta_b"], ref_tsmc["u"], ref_tsmc["omega_w"]) | {
-        "fallen": False
-    }
-    atomic_write(out / "metrics.json", lambda f: json.dump(metrics, f, indent=2))
-    atomic_write(out / "metrics.md", lambda f: f.write(_metrics_markdown(metrics)))
-
-    study = phi_study = None
+    try:
+        result = paper_scenario(fmus, step, stop_time, progress)
+    except PaperRunError as exc:
+        paths = write_trajectories(out, exc.finished | {exc.controller: exc.result})
+        raise CosimError(f"{exc} (partial result in {paths[exc.controller]})") from None
+    write_scenario(result, out)
     if studies:
-        tick = StudyProgress(2 * len(STUDY_STEPS_MS) + 2 * 12 + 2 * len(STUDY_PHI), enabled=not quiet)
-        study = {}
-        for controller, reference in (("tsmc-ndo", ref), ("tsmc", ref_tsmc)):
-            rows = []
-            for h_ms in STUDY_STEPS_MS:
-                h = h_ms * 1e-3
-                r = results[controller] if abs(h - step) < 1e-15 else _run(fmus, controller, h, stop_time)
-                rows.append({"step_ms": h_ms, "late_max_abs_theta_b": late_max_abs(r["time"], r["plant.theta_b"])})
-                tick(f"{controller}: h = {h_ms:g} ms, late max|theta_b| = {rows[-1]['late_max_abs_theta_b']:.2e} rad")
-            study[controller] = {
-                "steps": rows,
-                "continuous_time_late_max_abs_theta_b": late_max_abs(t, reference["theta_b"]),
-                **largest_stable_step(fmus, controller, stop_time, tick),
-            }
-        plot_study(
-            {
-                LABELS[c]: ([r["step_ms"] for r in s["steps"]], [r["late_max_abs_theta_b"] for r in s["steps"]])
-                for c, s in study.items()
-            },  # fmt: skip
-            "communication step h [ms]",
-            r"late max $|\theta_b|$, t ≥ 5 s [rad]",
-            "Precision against the communication step (dotted: continuous time)",
-            out / "step_study.png",
-            hlines={
-                f"{LABELS[c]}, continuous time": s["continuous_time_late_max_abs_theta_b"] for c, s in study.items()
-            },
-        )
-        atomic_write(out / "step_study.json", lambda f: json.dump(study, f, indent=2))
-        phi_study = {}
-        for controller in ("tsmc-ndo", "tsmc"):
-            rows = []
-            for phi in STUDY_PHI:
-                r = _run(fmus, controller, step, stop_time, {"controller.phi": phi})
-                rows.append(
-                    {
-                        "phi": phi,
-                        "late_max_abs_theta_b": late_max_abs(r["time"], r["plant.theta_b"]),
-                        "fallen": bool(r["plant.fallen"][-1]),
-                    }
-                )
-            phi_study[controller] = rows
-        plot_study(
-            {
-                LABELS[c]: ([r["phi"] for r in rows], [r["late_max_abs_theta_b"] for r in rows])
-                for c, rows in phi_study.items()
-            },
-            r"boundary layer $\phi$ [rad/s]",
-            r"late max $|\theta_b|$, t ≥ 5 s [rad]",
-            f"Precision against the boundary layer, h = {step * 1e3:g} ms",
-            out / "phi_study.png",
-        )
-        atomic_write(out / "phi_study.json", lambda f: json.dump(phi_study, f, indent=2))
-        tick.close()
-
-    m = metrics["tsmc-ndo"]
-    late, late_ref = m["late_max_abs_theta_b"], metrics["tsmc-ndo reference"]["late_max_abs_theta_b"]
-    summary = {
-        "scenario": {
-            "theta_b0_deg": -10.0,
-            "tau_ex": "100 sin(2 t + pi/2) N.m",
-            "stop_time": stop_time,
-            "step": step,
-            "algorithm": "gauss-seidel",
-        },
-        "metrics": {
-            "late_max_abs_theta_b": late,
-            "late_max_abs_theta_b_reference": late_ref,
-            "late_ratio_to_reference": late / late_ref,
-            "max_abs_theta_b_error_vs_reference": float(np.max(np.abs(cols["tsmc-ndo"]["theta_b"] - ref["theta_b"]))),
-            "max_abs_u": m["max_abs_u"],
-            "omega_w_at_end": m["omega_w_end"],
-            "fallen": m["fallen"],
-        },
-        "controllers": metrics,
-        "step_study": study,
-        "phi_study": phi_study,
-        "wall_time_s": {c: results[c].wall_time for c in CONTROLLERS},
-        "files": sorted(
-            p.name for p in out.iterdir() if p.suffix in (".csv", ".png", ".json") and p.name != "summary.json"
-        )
-        + ["summary.json", "summary.md", "README.md"],
-        "versions": {"mwip-cosim": __version__, "python": platform.python_version()},
-    }
-    atomic_write(out / "summary.json", lambda f: json.dump(summary, f, indent=2))
-    atomic_write(out / "summary.md", lambda f: f.write(_summary_markdown(summary, step, stop_time)))
-    atomic_write(out / "README.md", lambda f: f.write(_paper_readme(summary, step)))
-    return summary
-
-
-def _metrics_markdown(metrics: dict) -> str:
-    rows = [
-        "| controller | max abs θb, t ≥ 5 s [rad] | IAE θb [rad·s] | ISE θb [rad²·s] | RMS θb 5–30 s [rad] "
-        "| max abs u [N·m] | ∫u² dt [N²m²s] | TV(u)/s [N·m/s] | θ̇w at end [rad/s] |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for name, m in metrics.items():
-        rows.append(
-            f"| {name} | {m['late_max_abs_theta_b']:.3e} | {m['IAE_theta_b']:.4f} | {m['ISE_theta_b']:.3e} "
-            f"| {m['RMS_theta_b_late']:.3e} | {m['max_abs_u']:.1f} | {m['int_u2']:.4g} | {m['TV_u_per_s']:.1f} "
-            f"| {m['omega_w_end']:.4f} |"
-        )
-    return "\n".join(rows) + "\n"
-
-
-def _summary_markdown(summary: dict, step: float, stop_time: float) -> str:
-    m = summary["metrics"]
-    return (
-        "# Paper scenario (plant FMU + controller FMUs)\n\n"
-        f"θb(0) = −10°, τex = 100 sin(2t + π/2) N·m, 0–{stop_time:g} s, h = {step * 1e3:g} ms, Gauss-Seidel.\n\n"
-        "TSMC-NDO against its continuous-time reference:\n\n"
-        "| measure | co-simulation | continuous-time reference |\n|---|---|---|\n"
-        f"| max abs θb over t ≥ 5 s [rad] | {m['late_max_abs_theta_b']:.3e} "
-        f"| {m['late_max_abs_theta_b_reference']:.3e} |\n"
-        f"| ratio | {m['late_ratio_to_reference']:.2f} | 1 |\n"
-        f"| max abs (θb − θb,ref) over 0–{stop_time:g} s [rad] | {m['max_abs_theta_b_error_vs_reference']:.3e} | |\n"
-        f"| fallen | {'yes' if m['fallen'] else 'no'} | |\n\n"
-        "All controllers:\n\n" + _metrics_markdown(summary["controllers"]) + "\nSee `README.md` here for the "
-        "figures set beside what the paper says.\n"
-    )
-
-
-def _paper_readme(summary: dict, step: float) -> str:
-    c = summary["controllers"]
-    late = {k: c[k]["late_max_abs_theta_b"] for k in CONTROLLERS}
-    lines = [
-        "# The paper's simulation study, reproduced through the FMUs",
-        "",
-        f"Scenario of Section 4: θb(0) = −10°, τex = 100 sin(2t + π/2) N·m, 0–30 s, h = {step * 1e3:g} ms, "
-        "plant FMU with each controller FMU. Trajectories: `lqr.csv`, `tsmc.csv`, `tsmc-ndo.csv`; "
-        "continuous-time references `reference.csv` (TSMC-NDO) and `reference_tsmc.csv`. Metrics: `metrics.md`.",
-        "",
-        "| figure | what the paper says | what we measure | agree? |",
-        "|---|---|---|---|",
-        f"| `fig2_theta_b.png` (Fig. 2) | LQR is worst; TSMC and TSMC-NDO converge | late max abs θb: LQR "
-        f"{late['lqr']:.3g} rad, TSMC {late['tsmc']:.3g} rad, TSMC-NDO {late['tsmc-ndo']:.3g} rad | "
-        f"{'yes' if late['lqr'] > late['tsmc'] > late['tsmc-ndo'] else 'no'} |",
-        "| `fig3_omega_b.png` (Fig. 3) | the body rate settles for TSMC and TSMC-NDO | see figure | by inspection |",
-        f"| `fig4_omega_w.png` (Fig. 4) | θ̇w converges (Theorem 3) | θ̇w at 30 s: LQR {c['lqr']['omega_w_end']:.3g}, "
-        f"TSMC {c['tsmc']['omega_w_end']:.3g}, TSMC-NDO {c['tsmc-ndo']['omega_w_end']:.3g} rad/s: still decaying "
-        "(time constant Q/Dw ≈ 12 s) | partly: not converged at 30 s |",
-        f"| `fig5_u.png` (Fig. 5) | LQR starts at about −168 N·m | u(0) = LQR "
-        f"{_u0(summary, 'lqr')} N·m; max abs u: LQR {c['lqr']['max_abs_u']:.0f}, TSMC {c['tsmc']['max_abs_u']:.0f}, "
-        f"TSMC-NDO {c['tsmc-ndo']['max_abs_u']:.0f} N·m | yes for u(0) |",
-        f"| `fig6_tracking_error.png` (Fig. 6) | TSMC keeps the disturbance's effect within ±0.015 rad; TSMC-NDO "
-        f"reduces it markedly | late max abs θb: TSMC {late['tsmc']:.3g} rad (on the ±0.015 axis), TSMC-NDO "
-        f"{late['tsmc-ndo']:.3g} rad ({late['tsmc'] / late['tsmc-ndo']:.0f}× smaller) | "
-        f"{'yes' if late['tsmc'] <= 0.016 and late['tsmc-ndo'] < late['tsmc'] / 5 else 'no'} |",
-        "",
-        "The TSMC baseline is our reconstruction of ref. [14] (the paper gives its parameters, not its law), so "
-        "its curves are ours, not the paper's. Chattering (total variation of u per second, `metrics.md`): "
-        f"LQR {c['lqr']['TV_u_per_s']:.0f}, TSMC {c['tsmc']['TV_u_per_s']:.0f}, "
-        f"TSMC-NDO {c['tsmc-ndo']['TV_u_per_s']:.0f} N·m/s.",
-        "",
-    ]
-    study, phi = summary["step_study"], summary["phi_study"]
-    if study:
-        lines += ["## Communication step (`step_study.png`, `step_study.json`)", ""]
-        for k, s in study.items():
-            rows = ", ".join(f"{r['step_ms']:g} ms: {r['late_max_abs_theta_b']:.2e}" for r in s["steps"])
-            big = s["largest_stable_step_s"]
-            lines.append(
-                f"- {LABELS[k]}: late max abs θb {rows} rad (continuous time "
-                f"{s['continuous_time_late_max_abs_theta_b']:.2e}); largest stable step "
-                f"{'n/a' if big is None else f'{big * 1e3:.1f} ms'} (stable: no fall and late error "
-                f"< {STABLE_LATE_ERROR} rad)."
-            )
-        lines += [
-            "",
-            "Co-simulation samples and holds: a tool that runs these FMUs at a larger step than shown here loses "
-            "the precision, then the balance.",
-            "",
-        ]
-    if phi:
-        lines += [
-            "## Boundary layer (`phi_study.png`, `phi_study.json`)",
-            "",
-            "The paper claims that TSMC-NDO stays precise with a large φ while TSMC needs a small φ.",
-            "",
-        ]
-        for k, rows in phi.items():
-            lines.append(
-                f"- {LABELS[k]}: " + ", ".join(f"φ = {r['phi']:g}: {r['late_max_abs_theta_b']:.2e} rad" for r in rows)
-            )
-        n, t = phi["tsmc-ndo"], phi["tsmc"]
-        growth_ndo = n[-1]["late_max_abs_theta_b"] / n[0]["late_max_abs_theta_b"]
-        growth_tsmc = t[-1]["late_max_abs_theta_b"] / t[0]["late_max_abs_theta_b"]
-        lines += [
-            "",
-            f"From φ = {STUDY_PHI[0]:g} to {STUDY_PHI[-1]:g} the late error grows {growth_ndo:.1f}× for TSMC-NDO and "
-            f"{growth_tsmc:.1f}× for TSMC; at φ = {STUDY_PHI[-1]:g} TSMC-NDO is "
-            f"{t[-1]['late_max_abs_theta_b'] / n[-1]['late_max_abs_theta_b']:.0f}× more precise. "
-            + (
-                "This supports the claim."
-                if n[-1]["late_max_abs_theta_b"] < t[0]["late_max_abs_theta_b"]
-                else "This does not support the claim as stated."
-            ),  # fmt: skip
-            "",
-        ]
-    return "\n".join(lines)
-
-
-def _u0(summary: dict, controller: str) -> str:
-    return f"{summary['controllers'][controller].get('u0', float('nan')):.1f}"
+        with progress_bar("studies", STUDY_RUNS, enabled=not quiet) as tick:
+            paper_studies(result, fmus, tick)
+        write_studies(result, out)
+    return write_summary(result, out)
 
 
 __all__ = [
     "CONTROLLERS",
     "DEFAULT_FMUS",
     "DEFAULT_OUT",
-    "StudyProgress",
+    "STUDY_RUNS",
+    "PaperResult",
+    "PaperRunError",
     "largest_stable_step",
+    "paper_scenario",
+    "paper_studies",
+    "phi_study",
     "run_paper",
+    "step_study",
 ]

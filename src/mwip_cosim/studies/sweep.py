@@ -15,14 +15,17 @@ import os
 import socket
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mwip.core import NOMINAL, PAPER_DISTURBANCE, TRUE
+from mwip_cosim.extras import require_extra
 from mwip_cosim.master import CosimError
+from mwip_cosim.reporting.files import atomic_write, atomic_write_json
+from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME
 from mwip_cosim.scenario.box import DEFAULT_BOX, draw_samples
 
 if TYPE_CHECKING:
@@ -127,8 +130,6 @@ def _worker_name() -> str:
 def _write_table(rows: Sequence[dict], path: Path) -> None:
     import pandas as pd
 
-    from mwip_cosim.reporting.files import atomic_write
-
     frame = pd.DataFrame(list(rows)).sort_values(["sample", "controller"]).reset_index(drop=True)
     atomic_write(path, lambda f: frame.to_parquet(f, index=False), binary=True)
 
@@ -139,8 +140,8 @@ def sweep(
     samples: int,
     seed: int = 0,
     controllers: Sequence[str] = ("tsmc-ndo",),
-    stop_time: float = 30.0,
-    step: float = 1e-3,
+    stop_time: float = PAPER_STOP_TIME,
+    step: float = PAPER_STEP,
     workers: int = 2,
     scheduler: str | None = None,
     box: Mapping[str, tuple[str, float, float, str]] = DEFAULT_BOX,
@@ -178,6 +179,7 @@ def sweep(
     pathlib.Path
         The Parquet table.
     """
+    require_extra(("pandas", "pyarrow", "distributed"), "sweep", "mwip-cosim sweep")
     import pandas as pd
     from distributed import Client, LocalCluster, as_completed
 
@@ -201,7 +203,7 @@ def sweep(
         if not same:
             raise CosimError(f"{out} holds a sweep with other settings ({settings_file}); use another --out")
         rows = pd.read_parquet(table).to_dict("records")
-    settings_file.write_text(json.dumps(settings, indent=2) + "\n")
+    atomic_write_json(settings_file, settings, newline=True)
     done = {(int(r["sample"]), r["controller"]) for r in rows}
     todo = [(s, c) for s in draw_samples(samples, seed, box) for c in controllers if (s["sample"], c) not in done]
     total = samples * len(controllers)
@@ -235,10 +237,83 @@ def sweep(
     return table
 
 
+@dataclass
+class SweepSummary:
+    """The sweep's results per controller: what ``report.md`` tabulates.
+
+    Attributes
+    ----------
+    samples : int
+        Distinct samples in the table.
+    box : dict
+        The sampled parameters that are columns of the table: ``(variable, low, high, unit)`` each.
+    controllers : dict of str to dict
+        Per controller, in table order: ``samples``, ``balanced`` (the share that did not fall or fail),
+        ``median_late_max_abs_theta_b`` and ``worst_late_max_abs_theta_b`` over the balanced runs (NaN if
+        none), ``assumption1_held`` (share), ``median_max_abs_u``.
+    failed : int
+        Rows that fell or failed.
+    """
+
+    samples: int
+    box: dict[str, tuple[str, float, float, str]]
+    controllers: dict[str, dict]
+    failed: int
+
+    def to_json(self) -> dict:
+        """The summary as plain data.
+
+        Returns
+        -------
+        dict
+            The fields, the box's ranges as lists.
+        """
+        return asdict(self) | {"box": {k: list(v) for k, v in self.box.items()}}
+
+
+def summarize(frame: pd.DataFrame, box: Mapping[str, tuple[str, float, float, str]] = DEFAULT_BOX) -> SweepSummary:
+    """The per-controller success rate, precision, Assumption 1 and effort of a results table.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        The results table (``results.parquet``).
+    box : mapping, optional
+        The uncertainty box.
+
+    Returns
+    -------
+    SweepSummary
+        The summary.
+    """
+    controllers = {}
+    for c in dict.fromkeys(frame["controller"]):
+        sub = frame[frame["controller"] == c]
+        ok = sub["success"].astype(bool)
+        late = sub[ok]["late_max_abs_theta_b"].dropna()
+        controllers[c] = {
+            "samples": len(sub),
+            "balanced": float(ok.mean()),
+            "median_late_max_abs_theta_b": float(late.median()) if len(late) else math.nan,
+            "worst_late_max_abs_theta_b": float(late.max()) if len(late) else math.nan,
+            # A sample whose run failed before the check counts as not held.
+            "assumption1_held": float(sub["assumption1_held"].astype(float).fillna(0.0).mean()),
+            "median_max_abs_u": float(sub["max_abs_u"].median()),
+        }
+    return SweepSummary(
+        samples=int(frame["sample"].nunique()),
+        box={n: tuple(box[n]) for n in box if n in frame.columns},
+        controllers=controllers,
+        failed=int((~frame["success"].astype(bool)).sum()),
+    )
+
+
 def write_report(
     frame: pd.DataFrame, out: Path, box: Mapping[str, tuple[str, float, float, str]] = DEFAULT_BOX
 ) -> Path:
     """``OUT/report.md`` with the success region, the precision histograms, the controllers compared.
+
+    :func:`summarize`, then :func:`~mwip_cosim.reporting.sweep.write_sweep_report`.
 
     Parameters
     ----------
@@ -254,67 +329,7 @@ def write_report(
     pathlib.Path
         The report.
     """
-    from mwip_cosim.reporting.files import atomic_write
-    from mwip_cosim.reporting.plots import _pyplot
+    # The one place the sweep meets its rendering: the study summarises, mwip_cosim.reporting writes.
+    from mwip_cosim.reporting.sweep import write_sweep_report
 
-    plt = _pyplot()
-    names = [n for n in box if n in frame.columns]
-    pairs = [("mb", "theta_b0"), ("tau_ex_amplitude", "tau_ex_omega"), ("l", "Ib"), ("mb", "tau_ex_amplitude")]
-    pairs = [(a, b) for a, b in pairs if a in names and b in names]
-    controllers = list(dict.fromkeys(frame["controller"]))
-    fig, axes = plt.subplots(
-        len(controllers),
-        len(pairs),
-        figsize=(4 * len(pairs), 3.4 * len(controllers)),
-        squeeze=False,
-        constrained_layout=True,
-    )
-    for i, c in enumerate(controllers):
-        sub = frame[frame["controller"] == c]
-        for j, (a, b) in enumerate(pairs):
-            ax = axes[i][j]
-            ok = sub["success"].astype(bool)
-            ax.scatter(sub[a][ok], sub[b][ok], s=14, c="C2", label="balanced")
-            ax.scatter(sub[a][~ok], sub[b][~ok], s=18, c="C3", marker="x", label="fell or failed")
-            ax.set(xlabel=f"{a} [{box[a][3]}]", ylabel=f"{b} [{box[b][3]}]", title=c)
-            ax.legend(fontsize=7)
-    fig.savefig(out / "success_region.png", dpi=100)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
-    for c in controllers:
-        late = frame[(frame["controller"] == c) & frame["success"].astype(bool)]["late_max_abs_theta_b"].dropna()
-        if len(late):
-            ax.hist(np.log10(late), bins=20, alpha=0.6, label=c)
-    ax.set(xlabel="log10 late max|theta_b| over t >= 5 s [rad]", ylabel="samples", title="Precision")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend()
-    else:
-        ax.text(0.5, 0.5, "no balanced run reached t = 5 s", ha="center", transform=ax.transAxes)
-    fig.savefig(out / "precision_histogram.png", dpi=100)
-    plt.close(fig)
-    lines = [
-        f"# Robustness sweep: {frame['sample'].nunique()} samples × {len(controllers)} controller(s)",
-        "",
-        "| parameter | low | high | unit |",
-        "|---|---|---|---|",
-        *[f"| {n} | {box[n][1]:.4g} | {box[n][2]:.4g} | {box[n][3]} |" for n in names],
-        "",
-        "| controller | samples | balanced | median late max\\|θb\\| [rad] | worst late max\\|θb\\| [rad] "
-        "| Assumption 1 held | median max\\|u\\| [N·m] |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for c in controllers:
-        sub = frame[frame["controller"] == c]
-        ok = sub["success"].astype(bool)
-        late = sub[ok]["late_max_abs_theta_b"].dropna()
-        held = sub["assumption1_held"].astype(float).fillna(0.0)
-        lines.append(
-            f"| {c} | {len(sub)} | {ok.mean():.0%} | {late.median() if len(late) else math.nan:.3g} | "
-            f"{late.max() if len(late) else math.nan:.3g} | {held.mean():.0%} | {sub['max_abs_u'].median():.4g} |"
-        )
-    failed = frame[~frame["success"].astype(bool)]
-    lines += ["", f"Failed samples: {len(failed)} (a fall is a result; an FMU error shows in `error`)."]
-    lines += ["", "![success region](success_region.png)", "", "![precision](precision_histogram.png)", ""]
-    path = out / "report.md"
-    atomic_write(path, lambda f: f.write("\n".join(lines)))
-    return path
+    return write_sweep_report(summarize(frame, box), frame, out)

@@ -1,0 +1,182 @@
+"""The report of ``mwip-cosim bench``: ``bench.md`` (costs, goals and why, the C host, scaling) and ``bench.png``.
+
+Renders :meth:`~mwip_cosim.studies.bench.BenchReport.to_json` (so also a ``bench.json`` read back); the
+derived figures come from its ``analysis``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mwip_cosim.reporting.files import atomic_write_json, atomic_write_text
+from mwip_cosim.reporting.plots import _pyplot, save_figure
+from mwip_cosim.studies.bench import C_HOST_CALLS, RUNTIMES
+
+
+def write_bench(report: dict, out: str | Path) -> None:
+    """``bench.json``, ``bench.md`` and ``bench.png`` in ``out``.
+
+    Parameters
+    ----------
+    report : dict
+        :meth:`~mwip_cosim.studies.bench.BenchReport.to_json`.
+    out : str or pathlib.Path
+        Output directory.
+    """
+    out = Path(out)
+    atomic_write_json(out / "bench.json", report, newline=True)
+    atomic_write_text(out / "bench.md", bench_markdown(report))
+    _plot(report, out / "bench.png")
+
+
+def bench_markdown(report: dict) -> str:
+    """The report as Markdown: per-step costs, the goals, the C host's measurements, the scaling tables.
+
+    Parameters
+    ----------
+    report : dict
+        :meth:`~mwip_cosim.studies.bench.BenchReport.to_json` (a value of
+        :func:`~mwip_cosim.studies.bench.run_bench`, or ``bench.json`` read back).
+
+    Returns
+    -------
+    str
+        The text.
+    """
+    n, res, a = report["steps"], report["results"], report["analysis"]
+    lines = [
+        f"# Benchmark: {report['stop_time_s']:g} s at h = {report['step_s'] * 1e3:g} ms ({n} steps), "
+        f"median of {report['repeats']}",
+        "",
+        "| what | wall [s] | per step [µs] | against the raw loop on the same FMUs |",
+        "|---|---|---|---|",
+    ]
+    for name, r in res.items():
+        lines.append(f"| {name} | {r['median_s']:.3f} | {r['us_per_step']:.1f} | {a['against_raw_loop'][name]:.2f}× |")
+    c = report["c_host"]
+    stock_call = {f"C host {label}, our runtime": c["calls"]["stock"][k] for k, label in C_HOST_CALLS}
+    lines += ["", "| goal | measured | met |", "|---|---|---|"]
+    for g in report["goals"]:
+        if g["against"] is None:
+            what = f"{g['what']}: ≤ {g['goal']:g} µs per call"
+            measured = f"{g['value']:.2f} µs (stock: {stock_call[g['what']]:.2f} µs)"
+        elif g["goal"] >= 1:
+            what, measured = f"{g['what']} against {g['against']}: ≤ {g['goal']:.2f}×", f"{g['ratio']:.2f}×"
+        else:
+            what = f"{g['what']} against {g['against']}: ≥ {1 / g['goal']:.0f}× faster"
+            measured = f"{1 / g['ratio']:.2f}× faster"
+        lines.append(f"| {what} | {measured} | {'yes' if g['met'] else 'no'} |")
+    w = report["wall_goal"]
+    lines.append(
+        f"| the scenario in about {w['goal_s']:g} s | {w['measured_s']:.2f} s | {'yes' if w['met'] else 'no'} |"
+    )
+    fmus_cost = res["raw ctypes loop, same FMUs"]["us_per_step"]
+    trivial = res["raw ctypes loop, trivial FMUs"]["us_per_step"]
+    math_cost = res["in-process loop, no FMI"]["us_per_step"]
+    lines += [
+        "",
+        "Why a goal is or is not met:",
+        "",
+        f"- Our master costs {a['master_overhead_us_per_step']:.1f} µs per step over the raw loop on the same FMUs "
+        f"({fmus_cost:.1f} µs): the FMUs are almost all of it.",
+        f"- The FMUs' cost is the math ({math_cost:.1f} µs per step in plain Python, measured by the in-process "
+        f"loop) plus the FMI bridge, our runtime called through ctypes ({trivial:.1f} µs for the 7 calls of a step "
+        f"on trivial FMUs, about {a['fmi_call_us']:.1f} µs per call), plus the adapters. No Python master can go "
+        f"below their sum with these FMUs: {a['python_floor_s']:.2f} s for the scenario.",
+        f"- Against fmpy's `simulate_ssp` ({res['fmpy simulate_ssp']['us_per_step']:.1f} µs): the ratio of two "
+        "masters that run the same FMUs is at most (their overhead + FMUs) / (our overhead + FMUs); the FMUs' share "
+        "bounds it.",
+        f"- libcosim in the calling thread ({res['libcosim']['us_per_step']:.1f} µs) runs its loop in C++ and sits on "
+        f"the same floor as ours; with its default worker threads it costs "
+        f"{res['libcosim, worker threads']['us_per_step']:.1f} µs, the thread hand-off. We run it in the calling "
+        "thread because in a worker thread an FMU error aborts the process (see the README).",
+        _c_host_why(report),
+    ]
+    lines += _c_host_markdown(report)
+    for key, label in (("horizon", "stop_time_s"), ("pairs", "pairs"), ("step", "step_s")):
+        lines += ["", f"Scaling against {key}:", "", f"| {label} | wall [s] | per step [µs] |", "|---|---|---|"]
+        lines += [f"| {r[label]:g} | {r['wall_s']:.3f} | {r['us_per_step']:.1f} |" for r in report["scaling"][key]]
+    if report["verification_wall_s"]:
+        lines += ["", "| verify profile | wall [s] |", "|---|---|"]
+        lines += [f"| {p} | {s:.1f} |" for p, s in report["verification_wall_s"].items()]
+    return "\n".join(lines) + "\n"
+
+
+def _c_host_why(report: dict) -> str:
+    c, a = report["c_host"], report["analysis"]
+    ours, stock = c["calls"]["ours"], c["calls"]["stock"]
+    per_step = a["c_host_loop_us_per_step"]
+    return (
+        f"- In the C host, our runtime's own cost on trivial FMUs is {ours['getReal4_us']:.2f} µs for getReal of 4, "
+        f"{ours['setReal1_us']:.2f} µs for setReal of 1 and {ours['doStep_us']:.2f} µs for doStep (stock: "
+        f"{stock['getReal4_us']:.2f}, {stock['setReal1_us']:.2f}, {stock['doStep_us']:.2f} µs): the call into the "
+        f"slave's Python method and back, nothing else. The scenario's loop costs {per_step['ours']:.1f} µs per step "
+        f"with our runtime and {per_step['stock']:.1f} µs with the stock one. The FMUs' Python code is the same in "
+        f"both, so the {a['c_host_loop_gap_us']:.1f} µs between them are the two runtimes' cost of the 6 "
+        f"calls of a step (the single-call differences above suggest about {a['c_host_calls_gap_us']:.0f} µs); "
+        "the math, paid by both, bounds the ratio."
+    )
+
+
+def _c_host_markdown(report: dict) -> list[str]:
+    c, a = report["c_host"], report["analysis"]
+    lines = [
+        "",
+        f"C host (`fmi_host`, no Python in its process), median of {report['repeats']}: our runtime with PATH only; "
+        "pythonfmu 0.7's stock runtime with libpython preloaded, on FMUs built from the same sources for this "
+        "comparison only.",
+        "",
+        f"| single call, trivial plant ({c['calls_per_measurement']} calls) | our runtime [µs] | stock runtime [µs] "
+        "| stock / ours |",
+        "|---|---|---|---|",
+    ]
+    ours, stock = c["calls"]["ours"], c["calls"]["stock"]
+    ratio = a["c_host_stock_over_ours"]
+    lines += [f"| {label} | {ours[k]:.3f} | {stock[k]:.3f} | {ratio[k]:.1f}× |" for k, label in C_HOST_CALLS]
+    lines += [
+        "",
+        f"| the loop, {report['stop_time_s']:g} s at {report['step_s'] * 1e3:g} ms | wall [s] | per step [µs] "
+        "| late max abs theta_b [rad] | theta_b(end) [rad] | exit statuses |",
+        "|---|---|---|---|---|---|",
+    ]
+    for key, label in RUNTIMES:
+        r = c["loop"][key]
+        statuses = ", ".join(str(s) for s in r["exit_statuses"])
+        lines.append(
+            f"| {label} | {r['wall_s']:.3f} | {a['c_host_loop_us_per_step'][key]:.1f} "
+            f"| {r['late_max_abs_theta_b']:.9e} | {r['theta_b_end']:.9e} | {statuses} |"
+        )
+    lines += [
+        "",
+        f"The late errors of the two runtimes differ by {c['late_max_abs_theta_b_relative_difference']:.1e} "
+        f"(relative), the final angles by {c['theta_b_end_relative_difference']:.1e}.",
+    ]
+    aborted = a["c_host_stock_exit_statuses"]
+    if aborted:
+        lines.append(
+            f"Stock runs exited with {', '.join(map(str, aborted))} (SIGABRT) after complete output: the stock "
+            "runtime aborts at process exit (heap corruption in its library destructor); their numbers are kept."
+        )
+    return lines
+
+
+def _plot(report: dict, path: Path) -> None:
+    """``bench.png``: the per-step cost of every master, and the linear scaling against pairs and horizon."""
+    plt = _pyplot()
+    fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
+    names = list(report["results"])
+    costs = [report["results"][k]["us_per_step"] for k in names]
+    ax.barh(names, costs, color=[f"C{i}" for i in range(len(names))])
+    ax.set(xlabel="cost per communication step [µs]", title="Per-step cost (median)")
+    ax.invert_yaxis()
+    pairs = report["scaling"]["pairs"]
+    unit = report["scaling"]["horizon"][0]["stop_time_s"]
+    ax_s.plot([r["pairs"] for r in pairs], [r["wall_s"] for r in pairs], "o-", label=f"pairs ({unit:g} s each)")
+    horizon = report["scaling"]["horizon"]
+    ax_s.plot(
+        [r["stop_time_s"] / unit for r in horizon], [r["wall_s"] for r in horizon], "s-", label=f"horizon / {unit:g} s"
+    )
+    ax_s.set(xlabel=f"pairs, or horizon in units of {unit:g} s", ylabel="wall [s]", title="Linear scaling")
+    ax_s.grid(alpha=0.3)
+    ax_s.legend()
+    save_figure(fig, path, 110)
