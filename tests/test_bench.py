@@ -7,6 +7,7 @@ import math
 
 import pytest
 
+from mwip_cosim.reporting.bench import run_bench
 from mwip_cosim.studies.bench import (
     C_HOST_CALLS,
     GOALS,
@@ -14,7 +15,6 @@ from mwip_cosim.studies.bench import (
     STOCK_EXIT_ABORTS,
     c_host_bench,
     c_host_fmus,
-    run_bench,
     run_c_host,
 )
 

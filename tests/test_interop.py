@@ -131,9 +131,9 @@ def test_libcosim_reproduces_our_jacobi_run_to_rounding(report):
 
 
 def test_crosscheck_writes_its_report(report, tmp_path):
-    from mwip_cosim.interop.crosscheck import _write
+    from mwip_cosim.reporting.crosscheck import write_crosscheck
 
-    _write(report, tmp_path)
+    write_crosscheck(report, tmp_path)
     data = json.loads((tmp_path / "crosscheck.json").read_text())
     assert data["agrees"] is True and [r["master"] for r in data["runs"]][0] == "mwip-cosim"
     assert "| libcosim | Jacobi |" in (tmp_path / "crosscheck.md").read_text()

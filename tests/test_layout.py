@@ -28,7 +28,6 @@ ALLOWED: dict[str, set[str]] = {
     "mwip_cosim.master": {"mwip_cosim.reporting.files"},
     "mwip_cosim.extras": {"mwip_cosim.master"},
     "mwip_cosim.scenario": {"mwip.core", "mwip_cosim.master"},
-    "mwip_cosim.reporting": {"mwip.core", "mwip_cosim.reporting.files", "mwip_cosim.scenario"},
     "mwip_cosim.build": {"mwip", "mwip.core", "mwip_cosim.scenario"},
     "mwip_cosim.reference": {"mwip.core", "mwip_cosim.scenario"},
     "mwip_cosim.interop": {
@@ -37,7 +36,6 @@ ALLOWED: dict[str, set[str]] = {
         "mwip_cosim.extras",
         "mwip_cosim.master",
         "mwip_cosim.reference",
-        "mwip_cosim.reporting",
         "mwip_cosim.reporting.files",
         "mwip_cosim.scenario",
     },
@@ -48,7 +46,6 @@ ALLOWED: dict[str, set[str]] = {
         "mwip_cosim.interop",
         "mwip_cosim.master",
         "mwip_cosim.reference",
-        "mwip_cosim.reporting",
         "mwip_cosim.reporting.files",
         "mwip_cosim.scenario",
     },
@@ -57,9 +54,18 @@ ALLOWED: dict[str, set[str]] = {
         "mwip_cosim.build",
         "mwip_cosim.master",
         "mwip_cosim.reference",
-        "mwip_cosim.reporting",
         "mwip_cosim.reporting.files",
         "mwip_cosim.scenario",
+    },
+    # Renders what the studies and the cross-check return (and runs them for the CLI: compute, then write).
+    "mwip_cosim.reporting": {
+        "mwip.core",
+        "mwip_cosim.build",
+        "mwip_cosim.interop",
+        "mwip_cosim.master",
+        "mwip_cosim.reporting.files",
+        "mwip_cosim.scenario",
+        "mwip_cosim.studies",
     },
     # The CLI is the one place that sees everything, the verification included.
     "mwip_cosim.cli": {"*"},

@@ -27,7 +27,7 @@ def test_trajectory_metrics_on_a_known_signal():
 
 @pytest.mark.slow
 def test_paper_study_short(fmus, tmp_path):
-    from mwip_cosim.studies.paper import run_paper
+    from mwip_cosim.reporting.paper import run_paper
 
     summary = run_paper(tmp_path, fmus, stop_time=6.0, quiet=True)
     for name in ("fig2_theta_b.png", "fig3_omega_b.png", "fig4_omega_w.png", "fig5_u.png", "fig6_tracking_error.png",

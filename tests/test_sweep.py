@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from mwip_cosim.master import CosimError
+from mwip_cosim.reporting.sweep import write_report
 from mwip_cosim.scenario.box import DEFAULT_BOX, draw_samples, parse_box
 from mwip_cosim.studies.sweep import sweep
 
@@ -57,6 +58,7 @@ def test_sweep_on_two_workers_then_resumed(fmus, tmp_path):
     assert len(again) == 5
     kept = again[again["sample"] < 3].reset_index(drop=True)
     assert np.array_equal(kept["wall_time"], first["wall_time"])  # not run again
+    write_report(again, out)
     assert (out / "report.md").read_text().startswith("# Robustness sweep: 5 samples")
     with pytest.raises(CosimError, match="other settings"):
         sweep(fmus, out, 5, seed=2, stop_time=1.0, workers=2)

@@ -140,7 +140,7 @@ def cmd_simulate(
 
 
 def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool, no_studies: bool) -> int:
-    """``mwip-cosim paper``: the paper's scenario into ``reports/paper`` (:func:`mwip_cosim.studies.paper.run_paper`).
+    """``mwip-cosim paper``: the paper's scenario into ``reports/paper`` (:func:`mwip_cosim.reporting.paper.run_paper`).
 
     Parameters
     ----------
@@ -162,7 +162,7 @@ def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool, n
     int
         Exit code.
     """
-    from mwip_cosim.studies.paper import run_paper
+    from mwip_cosim.reporting.paper import run_paper
 
     with progress_bar("paper scenario, TSMC-NDO", enabled=not quiet, fraction=True) as bar:
         summary = run_paper(
@@ -335,12 +335,13 @@ def cmd_crosscheck(
         0 if every master agrees with ours within the stated tolerances, else 1.
     """
     from mwip_cosim.interop.crosscheck import MASTERS, crosscheck
-    from mwip_cosim.reporting.crosscheck import crosscheck_table
+    from mwip_cosim.reporting.crosscheck import crosscheck_table, write_crosscheck
 
     with progress_bar("crosscheck", enabled=not quiet) as bar:
         report = crosscheck(
             fmus, controller, stop_time=stop_time, step=step, out=out, masters=masters or list(MASTERS), progress=bar
         )
+    write_crosscheck(report, Path(out))
     print(crosscheck_table(report))
     print(f"wrote {Path(out) / 'crosscheck.md'}")
     if not report.agrees:
@@ -372,7 +373,7 @@ def cmd_fmi_cross_check(fmus: str, out: str) -> int:
 
 
 def cmd_bench(fmus: str, out: str, repeats: int, stop_time: float, step: float, verify: list[str], quiet: bool) -> int:
-    """``mwip-cosim bench``: every master on the same FMUs (see :func:`mwip_cosim.studies.bench.run_bench`).
+    """``mwip-cosim bench``: every master on the same FMUs (see :func:`mwip_cosim.reporting.bench.run_bench`).
 
     Parameters
     ----------
@@ -396,8 +397,7 @@ def cmd_bench(fmus: str, out: str, repeats: int, stop_time: float, step: float, 
     int
         Exit code (0: measured; the goals are reported, not enforced).
     """
-    from mwip_cosim.reporting.bench import bench_markdown
-    from mwip_cosim.studies.bench import run_bench
+    from mwip_cosim.reporting.bench import bench_markdown, run_bench
 
     if repeats < 1:
         raise argparse.ArgumentTypeError(f"--repeats {repeats}: need at least 1")
@@ -455,6 +455,7 @@ def cmd_sweep(
     int
         Exit code.
     """
+    from mwip_cosim.reporting.sweep import write_report
     from mwip_cosim.scenario.box import CONTROLLER_NAMES, parse_box
     from mwip_cosim.studies.sweep import sweep
 
@@ -468,6 +469,7 @@ def cmd_sweep(
     import pandas as pd
 
     frame = pd.read_parquet(table)
+    write_report(frame, Path(out), ranges)
     print(
         f"{len(frame)} rows in {table} ({int(frame['success'].sum())} balanced, "
         f"{int((~frame['success'].astype(bool)).sum())} fell or failed); report {Path(out) / 'report.md'}"

@@ -130,18 +130,6 @@ class CrosscheckReport:
         """
         return "; ".join(f"{run.master}: {f}" for run in self.runs for f in run.failures)
 
-    def table(self) -> str:
-        """The side-by-side table, Markdown (:func:`~mwip_cosim.reporting.crosscheck.crosscheck_table`).
-
-        Returns
-        -------
-        str
-            The table.
-        """
-        from mwip_cosim.reporting.crosscheck import crosscheck_table
-
-        return crosscheck_table(self)
-
     def to_json(self) -> dict:
         """The report as plain data.
 
@@ -264,8 +252,8 @@ def crosscheck(
     step : float, optional
         Communication step [s].
     out : str or pathlib.Path or None, optional
-        Directory for ``crosscheck.md``, ``crosscheck.json``, ``crosscheck.png``
-        and ``closed_loop.ssp``; None writes nothing.
+        Directory for ``closed_loop.ssp``, the package fmpy's master runs (None: a temporary one). The
+        report itself is :func:`mwip_cosim.reporting.crosscheck.write_crosscheck`'s.
     masters : sequence of str, optional
         Subset of :data:`MASTERS`; ours always runs, as the reference.
     progress : callable, optional
@@ -300,14 +288,4 @@ def crosscheck(
         run.late = late_max_abs(run.time, run.signals["plant.theta_b"])
     for run in runs[1:]:
         compare(ours, run, jacobi if run.master == "libcosim" else None)
-    report = CrosscheckReport(controller, step, stop_time, runs)
-    if out is not None:
-        _write(report, Path(out))
-    return report
-
-
-def _write(report: CrosscheckReport, out: Path) -> None:
-    # Kept for the tests; the report is mwip_cosim.reporting.crosscheck's.
-    from mwip_cosim.reporting.crosscheck import write_crosscheck
-
-    write_crosscheck(report, out)
+    return CrosscheckReport(controller, step, stop_time, runs)

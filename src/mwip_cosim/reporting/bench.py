@@ -6,11 +6,13 @@ derived figures come from its ``analysis``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 from mwip_cosim.reporting.files import atomic_write_json, atomic_write_text
 from mwip_cosim.reporting.plots import _pyplot, save_figure
-from mwip_cosim.studies.bench import C_HOST_CALLS, RUNTIMES
+from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME
+from mwip_cosim.studies.bench import C_HOST_CALLS, RUNTIMES, measure_bench
 
 
 def write_bench(report: dict, out: str | Path) -> None:
@@ -180,3 +182,32 @@ def _plot(report: dict, path: Path) -> None:
     ax_s.grid(alpha=0.3)
     ax_s.legend()
     save_figure(fig, path, 110)
+
+
+def run_bench(
+    fmus_dir: str | Path,
+    out: str | Path = "reports/perf",
+    repeats: int = 3,
+    stop_time: float = PAPER_STOP_TIME,
+    step: float = PAPER_STEP,
+    verify_profiles: tuple[str, ...] = (),
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """:func:`~mwip_cosim.studies.bench.measure_bench`, then write ``bench.json``, ``bench.md``, ``bench.png``.
+
+    Parameters
+    ----------
+    fmus_dir, repeats, stop_time, step, verify_profiles, progress
+        As for :func:`~mwip_cosim.studies.bench.measure_bench`.
+    out : str or pathlib.Path, optional
+        Output directory.
+
+    Returns
+    -------
+    dict
+        The measurements, as written to ``bench.json`` (:meth:`BenchReport.to_json`).
+    """
+    # The study measures, this module writes.
+    report = measure_bench(fmus_dir, repeats, stop_time, step, verify_profiles, progress).to_json()
+    write_bench(report, out)
+    return report

@@ -5,14 +5,30 @@ Renders a :class:`~mwip_cosim.studies.paper.PaperResult`; every number shown is 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from mwip_cosim.master import CosimResult, write_csv
+from mwip_cosim.build import ensure_fmus
+from mwip_cosim.master import CosimError, CosimResult, write_csv
 from mwip_cosim.reporting.files import atomic_write_json, atomic_write_text
 from mwip_cosim.reporting.plots import plot_closed_loop, plot_comparison, plot_late_error, plot_study
-from mwip_cosim.studies.paper import CONTROLLERS, LABELS, STABLE_LATE_ERROR, STUDY_PHI, PaperResult
+from mwip_cosim.reporting.progress import progress as progress_bar
+from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME
+from mwip_cosim.studies.paper import (
+    CONTROLLERS,
+    DEFAULT_FMUS,
+    DEFAULT_OUT,
+    LABELS,
+    STABLE_LATE_ERROR,
+    STUDY_PHI,
+    STUDY_RUNS,
+    PaperResult,
+    PaperRunError,
+    paper_scenario,
+    paper_studies,
+)
 
 #: Figs. 2-5 of the paper: file, column, axis label, unit, title.
 FIGURES = (
@@ -260,3 +276,58 @@ def _paper_readme(summary: dict) -> str:
             "",
         ]
     return "\n".join(lines)
+
+
+def run_paper(
+    out: str | Path = DEFAULT_OUT,
+    fmus_dir: str | Path = DEFAULT_FMUS,
+    step: float = PAPER_STEP,
+    stop_time: float = PAPER_STOP_TIME,
+    progress: Callable[[float], None] | None = None,
+    quiet: bool = False,
+    studies: bool = True,
+) -> dict:
+    """``mwip-cosim paper``: build the FMUs if needed, run the paper's scenario and studies, write their report.
+
+    The runs are :mod:`mwip_cosim.studies.paper`'s; the report is figures 2-6, trajectories, metrics,
+    studies and summaries.
+
+    Parameters
+    ----------
+    out : str or pathlib.Path, optional
+        Output directory (default ``reports/paper``).
+    fmus_dir : str or pathlib.Path, optional
+        FMU directory; the FMUs are built there if missing or stale.
+    step, stop_time, progress
+        As for :func:`~mwip_cosim.studies.paper.paper_scenario`.
+    quiet : bool, optional
+        No build lines and no progress bar for the studies.
+    studies : bool, optional
+        Also run the communication-step and boundary-layer studies (a few minutes).
+
+    Returns
+    -------
+    dict
+        The summary also written to ``out/summary.json``.
+
+    Raises
+    ------
+    CosimError
+        If a co-simulation stops early (the scenario's partial trajectory is written as ``out/CONTROLLER.csv``).
+    """
+    # Studies compute, this module writes. The scenario's report is written before the studies run, so
+    # that it is there even if they fail.
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    fmus = ensure_fmus(fmus_dir, quiet=quiet)
+    try:
+        result = paper_scenario(fmus, step, stop_time, progress)
+    except PaperRunError as exc:
+        paths = write_trajectories(out, exc.finished | {exc.controller: exc.result})
+        raise CosimError(f"{exc} (partial result in {paths[exc.controller]})") from None
+    write_scenario(result, out)
+    if studies:
+        with progress_bar("studies", STUDY_RUNS, enabled=not quiet) as tick:
+            paper_studies(result, fmus, tick)
+        write_studies(result, out)
+    return write_summary(result, out)

@@ -5,6 +5,7 @@ Renders a :class:`~mwip_cosim.studies.sweep.SweepSummary` and plots the table's 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -12,7 +13,8 @@ import numpy as np
 
 from mwip_cosim.reporting.files import atomic_write_text
 from mwip_cosim.reporting.plots import _pyplot, save_figure
-from mwip_cosim.studies.sweep import SweepSummary
+from mwip_cosim.scenario.box import DEFAULT_BOX
+from mwip_cosim.studies.sweep import SweepSummary, summarize
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -106,3 +108,27 @@ def write_sweep_report(summary: SweepSummary, frame: pd.DataFrame, out: str | Pa
     _plot_success_region(summary, frame, out / "success_region.png")
     _plot_precision_histogram(summary, frame, out / "precision_histogram.png")
     return atomic_write_text(out / "report.md", _markdown(summary))
+
+
+def write_report(
+    frame: pd.DataFrame, out: Path, box: Mapping[str, tuple[str, float, float, str]] = DEFAULT_BOX
+) -> Path:
+    """``OUT/report.md`` with the success region, the precision histograms, the controllers compared.
+
+    :func:`~mwip_cosim.studies.sweep.summarize`, then :func:`write_sweep_report`.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        The results table.
+    out : pathlib.Path
+        Output directory (the figures go beside the report).
+    box : mapping, optional
+        The uncertainty box.
+
+    Returns
+    -------
+    pathlib.Path
+        The report.
+    """
+    return write_sweep_report(summarize(frame, box), frame, out)

@@ -46,8 +46,6 @@ from mwip_cosim.scenario import (
     CLOSED_LOOP,
     CONTROLLER_OUTPUTS,
     FALL_OUTPUT,
-    PAPER_STEP,
-    PAPER_STOP_TIME,
     PLANT_INPUTS,
     STATES,
     closed_loop_fmus,
@@ -565,7 +563,7 @@ def measure_bench(
 ) -> BenchReport:
     """Measure every master on the same FMUs, then the scaling and (optionally) the verification profiles.
 
-    The defaults (3 repeats, the paper's 30 s at 1 ms) are :func:`run_bench`'s.
+    The defaults (3 repeats, the paper's 30 s at 1 ms) are :func:`mwip_cosim.reporting.bench.run_bench`'s.
 
     Parameters
     ----------
@@ -684,37 +682,6 @@ def measure_bench(
         goals.append({"what": what, "against": against, key: value, "goal": limit, "met": value <= limit})
     wall_goal = {"goal_s": 1.0, "measured_s": ours, "met": ours <= 1.0}
     return BenchReport(stop_time, step, n, repeats, results, goals, wall_goal, c_host, scaling, verification)
-
-
-def run_bench(
-    fmus_dir: str | Path,
-    out: str | Path = "reports/perf",
-    repeats: int = 3,
-    stop_time: float = PAPER_STOP_TIME,
-    step: float = PAPER_STEP,
-    verify_profiles: tuple[str, ...] = (),
-    progress: Callable[[str], None] | None = None,
-) -> dict:
-    """:func:`measure_bench`, then write ``bench.json``, ``bench.md``, ``bench.png`` (:mod:`~.reporting.bench`).
-
-    Parameters
-    ----------
-    fmus_dir, repeats, stop_time, step, verify_profiles, progress
-        As for :func:`measure_bench`.
-    out : str or pathlib.Path, optional
-        Output directory.
-
-    Returns
-    -------
-    dict
-        The measurements, as written to ``bench.json`` (:meth:`BenchReport.to_json`).
-    """
-    # The one place the benchmark meets its rendering: the study measures, mwip_cosim.reporting writes.
-    from mwip_cosim.reporting.bench import write_bench
-
-    report = measure_bench(fmus_dir, repeats, stop_time, step, verify_profiles, progress).to_json()
-    write_bench(report, out)
-    return report
 
 
 def _timed(run: Callable[[], object]) -> float:

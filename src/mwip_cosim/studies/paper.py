@@ -18,7 +18,6 @@ import numpy as np
 
 from mwip.core import TSMC_GAINS
 from mwip_cosim import __version__
-from mwip_cosim.build import ensure_fmus
 from mwip_cosim.master import CosimError, CosimResult
 from mwip_cosim.reference.continuous import simulate_reference
 from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME, STATES, simulate_closed_loop
@@ -432,63 +431,6 @@ def paper_studies(result: PaperResult, fmus: str | Path, tick: Callable[[str], N
     return result
 
 
-def run_paper(
-    out: str | Path = DEFAULT_OUT,
-    fmus_dir: str | Path = DEFAULT_FMUS,
-    step: float = PAPER_STEP,
-    stop_time: float = PAPER_STOP_TIME,
-    progress: Callable[[float], None] | None = None,
-    quiet: bool = False,
-    studies: bool = True,
-) -> dict:
-    """Build the FMUs if needed, run :func:`paper_scenario` and :func:`paper_studies`, and write their report.
-
-    The report is :mod:`mwip_cosim.reporting.paper`'s: figures 2-6, trajectories, metrics, studies, summaries.
-
-    Parameters
-    ----------
-    out : str or pathlib.Path, optional
-        Output directory (default ``reports/paper``).
-    fmus_dir : str or pathlib.Path, optional
-        FMU directory; the FMUs are built there if missing or stale.
-    step, stop_time, progress
-        As for :func:`paper_scenario`.
-    quiet : bool, optional
-        No build lines and no progress bar for the studies.
-    studies : bool, optional
-        Also run the communication-step and boundary-layer studies (a few minutes).
-
-    Returns
-    -------
-    dict
-        The summary also written to ``out/summary.json``.
-
-    Raises
-    ------
-    CosimError
-        If a co-simulation stops early (the scenario's partial trajectory is written as ``out/CONTROLLER.csv``).
-    """
-    # The one place the study meets its rendering: studies compute, mwip_cosim.reporting writes. The
-    # scenario's report is written before the studies run, so that it is there even if they fail.
-    from mwip_cosim.reporting.paper import write_scenario, write_studies, write_summary, write_trajectories
-    from mwip_cosim.reporting.progress import progress as progress_bar
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    fmus = ensure_fmus(fmus_dir, quiet=quiet)
-    try:
-        result = paper_scenario(fmus, step, stop_time, progress)
-    except PaperRunError as exc:
-        paths = write_trajectories(out, exc.finished | {exc.controller: exc.result})
-        raise CosimError(f"{exc} (partial result in {paths[exc.controller]})") from None
-    write_scenario(result, out)
-    if studies:
-        with progress_bar("studies", STUDY_RUNS, enabled=not quiet) as tick:
-            paper_studies(result, fmus, tick)
-        write_studies(result, out)
-    return write_summary(result, out)
-
-
 __all__ = [
     "CONTROLLERS",
     "DEFAULT_FMUS",
@@ -500,6 +442,5 @@ __all__ = [
     "paper_scenario",
     "paper_studies",
     "phi_study",
-    "run_paper",
     "step_study",
 ]

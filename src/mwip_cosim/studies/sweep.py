@@ -147,7 +147,7 @@ def sweep(
     box: Mapping[str, tuple[str, float, float, str]] = DEFAULT_BOX,
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
-    """Run (or resume) a sweep and write ``OUT/results.parquet`` and ``OUT/report.md``.
+    """Run (or resume) a sweep and write ``OUT/results.parquet`` (its report: :mod:`mwip_cosim.reporting.sweep`).
 
     Parameters
     ----------
@@ -233,7 +233,6 @@ def sweep(
             if cluster is not None:
                 cluster.close()
     _write_table(rows, table)
-    write_report(pd.read_parquet(table), out, box)
     return table
 
 
@@ -306,30 +305,3 @@ def summarize(frame: pd.DataFrame, box: Mapping[str, tuple[str, float, float, st
         controllers=controllers,
         failed=int((~frame["success"].astype(bool)).sum()),
     )
-
-
-def write_report(
-    frame: pd.DataFrame, out: Path, box: Mapping[str, tuple[str, float, float, str]] = DEFAULT_BOX
-) -> Path:
-    """``OUT/report.md`` with the success region, the precision histograms, the controllers compared.
-
-    :func:`summarize`, then :func:`~mwip_cosim.reporting.sweep.write_sweep_report`.
-
-    Parameters
-    ----------
-    frame : pandas.DataFrame
-        The results table.
-    out : pathlib.Path
-        Output directory (the figures go beside the report).
-    box : mapping, optional
-        The uncertainty box.
-
-    Returns
-    -------
-    pathlib.Path
-        The report.
-    """
-    # The one place the sweep meets its rendering: the study summarises, mwip_cosim.reporting writes.
-    from mwip_cosim.reporting.sweep import write_sweep_report
-
-    return write_sweep_report(summarize(frame, box), frame, out)
