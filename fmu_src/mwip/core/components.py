@@ -18,12 +18,10 @@ from __future__ import annotations
 import math
 
 from .control import lqr_torque, tsmc_ndo_torque, tsmc_torque
-from .model import plant_advance
+from .model import State, plant_advance
 from .observer import disturbance_estimate, initial_observer_state, observer_trapezoid_step
 from .params import LqrGains, MwipParams, TsmcGains, TsmcNdoGains, inertia
 from .surface import cubic_coefficients, reference_trajectory
-
-State = tuple[float, float, float, float]
 
 #: Most RK4 substeps one communication step may take (a guard against a tiny ``max_substep``).
 MAX_SUBSTEPS = 1_000_000

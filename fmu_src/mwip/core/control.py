@@ -30,12 +30,7 @@ def nominal_body_dynamics(k_hat: Inertia, theta_b: float, omega_b: float) -> tup
 
     Parameters
     ----------
-    k_hat : Inertia
-        Nominal lumped constants.
-    theta_b : float
-        Body inclination [rad].
-    omega_b : float
-        Body angular velocity [rad/s].
+    k_hat, theta_b, omega_b : as in :func:`tsmc_ndo_torque`
 
     Returns
     -------
@@ -98,11 +93,9 @@ def tsmc_ndo_torque(
     Parameters
     ----------
     k_hat : Inertia
-        Nominal lumped constants.
-    theta_b : float
-        Body inclination [rad].
-    omega_b : float
-        Body angular velocity [rad/s].
+        Nominal lumped constants (eq. (3) with the nominal parameters of eq. (8)).
+    theta_b, omega_b : float
+        Body inclination [rad] and angular velocity [rad/s].
     reference : tuple of float
         ``(v, v', v'')`` of eq. (32).
     tau_d_hat : tuple of float
@@ -158,16 +151,7 @@ def tsmc_torque(
 
     Parameters
     ----------
-    k_hat : Inertia
-        Nominal lumped constants.
-    theta_b : float
-        Body inclination [rad].
-    omega_b : float
-        Body angular velocity [rad/s].
-    reference : tuple of float
-        ``(v, v', v'')`` of eq. (32).
-    c : float
-        Sliding-surface slope [1/s].
+    k_hat, theta_b, omega_b, reference, c : as in :func:`tsmc_ndo_torque`
     F_ratio : float
         ``F / |f^|``.
     D : float
@@ -179,10 +163,8 @@ def tsmc_torque(
 
     Returns
     -------
-    u : float
-        Motor torque [N.m].
-    S : float
-        Sliding variable of eq. (23) [rad/s].
+    u, S : float
+        Motor torque [N.m] and sliding variable [rad/s], as from :func:`tsmc_ndo_torque`.
     """
     v, v_dot, v_ddot = reference
     S = sliding_surface(theta_b, omega_b, v, v_dot, c)
@@ -199,12 +181,9 @@ def lqr_torque(K: tuple[float, float, float], omega_w: float, theta_b: float, om
     ----------
     K : tuple of float
         ``(K1, K2, K3)``, see :class:`~.params.LqrGains`.
-    omega_w : float
-        Wheel angular velocity [rad/s].
-    theta_b : float
-        Body inclination [rad].
-    omega_b : float
-        Body angular velocity [rad/s].
+    omega_w, theta_b, omega_b : float
+        The state ``x``: wheel angular velocity [rad/s], body inclination [rad] and body angular
+        velocity [rad/s].
 
     Returns
     -------

@@ -25,6 +25,12 @@ from .params import Inertia
 #: ``|theta_b|`` at which the body touches the ground [rad].
 FALL_ANGLE = 0.5 * math.pi
 
+#: The plant state ``(theta_w, omega_w, theta_b, omega_b)`` of eq. (4).
+State = tuple[float, float, float, float]
+
+#: ``(amplitude, omega, phase, offset)``: the disturbance of eq. (31) plus a constant torque [N.m].
+Disturbance = tuple[float, float, float, float]
+
 
 def mass_matrix(k: Inertia, cos_b: float) -> tuple[float, float, float, float]:
     """Inertia matrix ``M(q)`` of eq. (4) of [1]_, row-major.
@@ -54,10 +60,7 @@ def det_mass_matrix(k: Inertia, cos_b: float) -> float:
 
     Parameters
     ----------
-    k : Inertia
-        Lumped constants of eq. (3).
-    cos_b : float
-        ``cos(theta_b)``.
+    k, cos_b : as in :func:`mass_matrix`
 
     Returns
     -------
@@ -75,8 +78,7 @@ def nonlinear_terms(k: Inertia, sin_b: float, omega_b: float) -> tuple[float, fl
 
     Parameters
     ----------
-    k : Inertia
-        Lumped constants of eq. (3).
+    k : as in :func:`mass_matrix`
     sin_b : float
         ``sin(theta_b)``.
     omega_b : float
@@ -98,14 +100,10 @@ def viscous_friction(Dw: float, Db: float, omega_w: float, omega_b: float) -> tu
 
     Parameters
     ----------
-    Dw : float
-        Viscous resistance of the ground [N.m.s/rad].
-    Db : float
-        Viscous resistance of the driving system [N.m.s/rad].
-    omega_w : float
-        Wheel angular velocity [rad/s].
-    omega_b : float
-        Body angular velocity [rad/s].
+    Dw, Db : float
+        Viscous resistances of the ground and of the driving system [N.m.s/rad].
+    omega_w, omega_b : float
+        Wheel and body angular velocities [rad/s].
 
     Returns
     -------
@@ -180,25 +178,14 @@ def accelerations(
     return ((m22 * b1 - m12 * b2) / det, (m11 * b2 - m21 * b1) / det)
 
 
-def plant_derivatives(
-    k: Inertia,
-    Dw: float,
-    Db: float,
-    state: tuple[float, float, float, float],
-    torque: float,
-) -> tuple[float, float, float, float]:
+def plant_derivatives(k: Inertia, Dw: float, Db: float, state: State, torque: float) -> State:
     """State derivative of eq. (4) of [1]_ in first-order form.
 
     Parameters
     ----------
-    k : Inertia
-        Lumped constants of eq. (3).
-    Dw, Db : float
-        Viscous resistances [N.m.s/rad].
+    k, Dw, Db, torque : as in :func:`accelerations`
     state : tuple of float
         ``(theta_w, omega_w, theta_b, omega_b)``.
-    torque : float
-        ``u + tau_ex`` [N.m].
 
     Returns
     -------
@@ -211,15 +198,8 @@ def plant_derivatives(
 
 
 def rk4_step(
-    k: Inertia,
-    Dw: float,
-    Db: float,
-    t: float,
-    state: tuple[float, float, float, float],
-    h: float,
-    u: float,
-    disturbance: tuple[float, float, float, float],
-) -> tuple[float, float, float, float]:
+    k: Inertia, Dw: float, Db: float, t: float, state: State, h: float, u: float, disturbance: Disturbance
+) -> State:
     """One classical Runge-Kutta step of eq. (4) of [1]_.
 
     ``u`` is held over the step (the co-simulation's sample-and-hold); the
@@ -227,10 +207,7 @@ def rk4_step(
 
     Parameters
     ----------
-    k : Inertia
-        Lumped constants of eq. (3).
-    Dw, Db : float
-        Viscous resistances [N.m.s/rad].
+    k, Dw, Db : as in :func:`accelerations`
     t : float
         Time at the start of the step [s].
     state : tuple of float
@@ -273,13 +250,13 @@ def plant_advance(
     Dw: float,
     Db: float,
     t: float,
-    state: tuple[float, float, float, float],
+    state: State,
     h: float,
     u: float,
-    disturbance: tuple[float, float, float, float],
+    disturbance: Disturbance,
     max_substep: float,
-) -> tuple[tuple[float, float, float, float], float | None]:
-    """Advance the plant over one communication step in equal RK4 substeps.
+) -> tuple[State, float | None]:
+    """Advance the plant, eq. (4) of [1]_, over one communication step in equal RK4 substeps.
 
     The step is cut into ``n = ceil(h / max_substep)`` equal substeps. When
     ``|theta_b|`` reaches ``pi/2`` inside a substep, the body has fallen:
@@ -291,20 +268,10 @@ def plant_advance(
 
     Parameters
     ----------
-    k : Inertia
-        Lumped constants of eq. (3) of [1]_ (true parameters).
-    Dw, Db : float
-        Viscous resistances [N.m.s/rad].
-    t : float
-        Time at the start of the step [s].
-    state : tuple of float
-        ``(theta_w, omega_w, theta_b, omega_b)`` at ``t``.
+    k, Dw, Db, t, state, u, disturbance : as in :func:`rk4_step`
+        Here ``k``, ``Dw`` and ``Db`` are those of the true parameters.
     h : float
         Communication step [s], > 0.
-    u : float
-        Motor torque held over the step [N.m].
-    disturbance : tuple of float
-        ``(amplitude, omega, phase, offset)``, see :func:`rk4_step`.
     max_substep : float
         Largest internal substep [s], > 0.
 

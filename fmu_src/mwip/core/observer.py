@@ -40,7 +40,7 @@ def inverse_mass_matrix(k_hat: Inertia, cos_b: float) -> Matrix2:
     Parameters
     ----------
     k_hat : Inertia
-        Nominal lumped constants.
+        Nominal lumped constants of eq. (8).
     cos_b : float
         ``cos(theta_b)``.
 
@@ -68,12 +68,9 @@ def observer_gain(k_hat: Inertia, X: Matrix2, cos_b: float) -> Matrix2:
 
     Parameters
     ----------
-    k_hat : Inertia
-        Nominal lumped constants.
+    k_hat, cos_b : as in :func:`inverse_mass_matrix`
     X : tuple of float
         ``(c1, c2, c3, c4)`` of eq. (15).
-    cos_b : float
-        ``cos(theta_b)``.
 
     Returns
     -------
@@ -110,8 +107,7 @@ def initial_observer_state(
 
     Parameters
     ----------
-    X : tuple of float
-        ``(c1, c2, c3, c4)`` of eq. (15).
+    X : as in :func:`observer_gain`
     omega_w, omega_b : float
         Angular velocities at the start [rad/s].
     tau_d_hat : tuple of float, optional
@@ -146,18 +142,12 @@ def observer_rhs(
 
     Parameters
     ----------
-    k_hat : Inertia
-        Nominal lumped constants.
-    X : tuple of float
-        ``(c1, c2, c3, c4)`` of eq. (15).
+    k_hat, X : as in :func:`observer_gain`
     theta_b : float
         Body inclination [rad].
-    omega_w, omega_b : float
-        Angular velocities [rad/s].
+    omega_w, omega_b, z : as in :func:`disturbance_estimate`
     u : float
         Motor torque, ``tau = (u, 0)`` [N.m].
-    z : tuple of float
-        Observer state [N.m].
 
     Returns
     -------
@@ -199,10 +189,7 @@ def observer_trapezoid_step(
 
     Parameters
     ----------
-    k_hat : Inertia
-        Nominal lumped constants.
-    X : tuple of float
-        ``(c1, c2, c3, c4)`` of eq. (15).
+    k_hat, X : as in :func:`observer_gain`
     sample0, sample1 : tuple of float
         ``(theta_b, omega_w, omega_b)`` at ``t_k`` and ``t_k + h``.
     u : float
@@ -241,16 +228,11 @@ def lumped_disturbance(
 
     Parameters
     ----------
-    k_hat : Inertia
-        Nominal lumped constants.
-    theta_b : float
-        Body inclination [rad].
+    k_hat, theta_b, u : as in :func:`observer_rhs`
     omega_b : float
         Body angular velocity [rad/s].
     alpha_w, alpha_b : float
-        True accelerations [rad/s2].
-    u : float
-        Motor torque, ``tau = (u, 0)`` [N.m].
+        True accelerations ``q''`` [rad/s2], of eq. (4) with the true parameters.
 
     Returns
     -------

@@ -96,7 +96,7 @@ def inertia(p: MwipParams) -> Inertia:
     Parameters
     ----------
     p : MwipParams
-        Physical parameters.
+        Physical parameters of Table 2, true or nominal.
 
     Returns
     -------
@@ -169,7 +169,8 @@ class TsmcGains:
     phi : float
         Boundary-layer width [rad/s].
     Tf : float
-        End time of the augmenting cubic, eq. (32) [s].
+        End time of the augmenting cubic, eq. (32) [s]: the baseline is reconstructed on the same cubic,
+        so by default it is the ``Tf`` of :class:`TsmcNdoGains` (Table 3 gives ``Tf`` only there).
     """
 
     F_ratio: float = 0.7
@@ -177,7 +178,7 @@ class TsmcGains:
     D: float = 0.3
     c: float = 3.0
     phi: float = 0.05
-    Tf: float = 1.0
+    Tf: float = TsmcNdoGains.Tf
 
 
 @dataclass(frozen=True)

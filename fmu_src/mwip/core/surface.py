@@ -97,7 +97,7 @@ def sat(x: float) -> float:
     Parameters
     ----------
     x : float
-        Argument.
+        Argument (``S/phi`` in eq. (34)).
 
     Returns
     -------

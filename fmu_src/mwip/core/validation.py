@@ -62,7 +62,7 @@ def positive(p: Mapping[str, object], *names: str) -> list[str]:
     Returns
     -------
     list of str
-        One line per problem.
+        One line per problem: a name that is missing, a value that is not a finite number or is out of range.
     """
     return _check(p, names, lambda v: v > 0.0, "(0, inf)")
 
@@ -70,17 +70,11 @@ def positive(p: Mapping[str, object], *names: str) -> list[str]:
 def non_negative(p: Mapping[str, object], *names: str) -> list[str]:
     """Problems of parameters that must be finite and >= 0 (frictions of eq. (5), bounds of eq. (24)).
 
+    As :func:`positive` (the same arguments, one line per problem), with the range ``[0, inf)``.
+
     Parameters
     ----------
-    p : mapping
-        Parameters by name.
-    *names : str
-        The names to check.
-
-    Returns
-    -------
-    list of str
-        One line per problem.
+    p, *names : as in :func:`positive`
     """
     return _check(p, names, lambda v: v >= 0.0, "[0, inf)")
 
@@ -88,17 +82,11 @@ def non_negative(p: Mapping[str, object], *names: str) -> list[str]:
 def finite(p: Mapping[str, object], *names: str) -> list[str]:
     """Problems of parameters that must be finite (initial values of eq. (4), the disturbance of eq. (31), gains).
 
+    As :func:`positive` (the same arguments, one line per problem), but any finite value is in range.
+
     Parameters
     ----------
-    p : mapping
-        Parameters by name.
-    *names : str
-        The names to check.
-
-    Returns
-    -------
-    list of str
-        One line per problem.
+    p, *names : as in :func:`positive`
     """
     return _check(p, names, lambda v: True, "(-inf, inf)")
 
@@ -169,7 +157,8 @@ def plant_problems(p: Mapping[str, object]) -> list[str]:
     Parameters
     ----------
     p : mapping
-        Parameters by FMI name.
+        Parameters by FMI name: the plant of Table 2, its initial state, the disturbance of eq. (31)
+        and ``max_substep``.
 
     Returns
     -------
@@ -188,7 +177,7 @@ def tsmc_ndo_problems(p: Mapping[str, object]) -> list[str]:
     Parameters
     ----------
     p : mapping
-        Parameters by FMI name.
+        Parameters by FMI name: the nominal model and the gains of Table 3.
 
     Returns
     -------
@@ -214,7 +203,7 @@ def tsmc_problems(p: Mapping[str, object]) -> list[str]:
     Parameters
     ----------
     p : mapping
-        Parameters by FMI name.
+        By FMI name, the nominal model and the gains of :class:`~.params.TsmcGains`.
 
     Returns
     -------
@@ -230,7 +219,7 @@ def lqr_problems(p: Mapping[str, object]) -> list[str]:
     Parameters
     ----------
     p : mapping
-        Parameters by FMI name.
+        ``K1, K2, K3`` by FMI name (any finite values).
 
     Returns
     -------

@@ -623,14 +623,18 @@ fmi2Status fmi2Reset(fmi2Component c) {
 
 enum Kind { K_REAL, K_INTEGER, K_BOOLEAN, K_STRING };
 
+/* BEGIN_CALL of a call on `nvr` values: none is success at once, NULL arrays are an error. */
+#define BEGIN_VALUES_CALL(call, values)                                           \
+    BEGIN_CALL(call)                                                              \
+    if (nvr == 0) return fmi2OK;                                                  \
+    if (!vr || !(values)) {                                                       \
+        runtime_log(in, fmi2Error, "%s: NULL value references or values", call);  \
+        return fmi2Error;                                                         \
+    }
+
 static fmi2Status get_values(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, void* out, enum Kind kind,
                              enum Method m, const char* call) {
-    BEGIN_CALL(call)
-    if (nvr == 0) return fmi2OK;
-    if (!vr || !out) {
-        runtime_log(in, fmi2Error, "%s: NULL value references or values", call);
-        return fmi2Error;
-    }
+    BEGIN_VALUES_CALL(call, out)
     PyGILState_STATE gil = python_enter();
     PyObject* result = NULL;
     PyObject* refs = vr_list(vr, nvr);
@@ -678,12 +682,7 @@ static fmi2Status get_values(fmi2Component c, const fmi2ValueReference vr[], siz
 
 static fmi2Status set_values(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const void* values,
                              enum Kind kind, enum Method m, const char* call) {
-    BEGIN_CALL(call)
-    if (nvr == 0) return fmi2OK;
-    if (!vr || !values) {
-        runtime_log(in, fmi2Error, "%s: NULL value references or values", call);
-        return fmi2Error;
-    }
+    BEGIN_VALUES_CALL(call, values)
     PyGILState_STATE gil = python_enter();
     fmi2Status status;
     PyObject* refs = vr_list(vr, nvr);
@@ -748,6 +747,24 @@ static StateBox* state_box(Instance* in, fmi2FMUstate s, const char* call) {
     return box;
 }
 
+/* Hands out the Python state `state` (a new reference, which the box takes; NULL: the call that made it failed with
+ * `status`) through `FMUstate`, in `box` (its old state dropped) or, if `box` is NULL, in a new box. GIL held. */
+static fmi2Status box_state(fmi2Status status, PyObject* state, StateBox* box, fmi2FMUstate* FMUstate) {
+    if (!state) return worst(status, fmi2Error);
+    if (!box) box = calloc(1, sizeof *box);
+    if (!box) {
+        py.Py_DecRef(state);
+        return fmi2Error;
+    }
+    if (box->state) py.Py_DecRef(box->state);
+    if (box->bytes) py.Py_DecRef(box->bytes);
+    box->magic = STATE_MAGIC;
+    box->state = state;
+    box->bytes = NULL;
+    *FMUstate = box;
+    return status;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
     BEGIN_CALL("fmi2GetFMUstate")
     if (!FMUstate) return fmi2Error;
@@ -759,22 +776,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
     PyGILState_STATE gil = python_enter_held();
     PyObject* state = NULL;
     fmi2Status status = invoke(in, M_GET_FMU_STATE, NULL, NULL, &state, 0);
-    if (state) {
-        if (!box) box = calloc(1, sizeof *box);
-        if (box) {
-            if (box->state) py.Py_DecRef(box->state);
-            if (box->bytes) py.Py_DecRef(box->bytes);
-            box->magic = STATE_MAGIC;
-            box->state = state;
-            box->bytes = NULL;
-            *FMUstate = box;
-        } else {
-            py.Py_DecRef(state);
-            status = fmi2Error;
-        }
-    } else {
-        status = worst(status, fmi2Error);
-    }
+    status = box_state(status, state, box, FMUstate);
     python_leave_held(gil);
     return status;
 }
@@ -863,19 +865,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     PyObject* state = NULL;
     fmi2Status status = bytes ? invoke(in, M_STATE_FROM_BYTES, bytes, NULL, &state, 0)
                               : report_exception(in, "fmi2DeSerializeFMUstate");
-    if (state) {
-        StateBox* box = calloc(1, sizeof *box);
-        if (box) {
-            box->magic = STATE_MAGIC;
-            box->state = state;
-            *FMUstate = box;
-        } else {
-            py.Py_DecRef(state);
-            status = fmi2Error;
-        }
-    } else {
-        status = worst(status, fmi2Error);
-    }
+    status = box_state(status, state, NULL, FMUstate);
     python_leave_held(gil);
     return status;
 }
@@ -916,38 +906,25 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
     return refuse(c, "fmi2CancelStep: this FMU steps synchronously (canRunAsynchronuously=false)");
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status* value) {
-    (void)value;
-    return refuse(c, "fmi2GetStatus(%d): no status of this kind (this FMU never returns fmi2Pending)", s);
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* value) {
-    Instance* in = c;
-    if (in && s == fmi2LastSuccessfulTime && value) {
-        *value = in->last_successful_time;
-        return fmi2OK;
+/* fmi2Get*Status: the value `answer` for the one kind `known` the call serves (-1: none); any other kind, or no
+ * instance or no place for the value, is refused with why. */
+#define GET_STATUS(call, type, known, answer, why)                          \
+    fmi2Status call(fmi2Component c, const fmi2StatusKind s, type* value) { \
+        Instance* in = c;                                                   \
+        if (in && (int)s == (known) && value) {                             \
+            *value = (answer);                                              \
+            return fmi2OK;                                                  \
+        }                                                                   \
+        return refuse(c, #call "(%d): " why, s);                            \
     }
-    return refuse(c, "fmi2GetRealStatus(%d): only fmi2LastSuccessfulTime is a Real status", s);
-}
 
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer* value) {
-    (void)value;
-    return refuse(c, "fmi2GetIntegerStatus(%d): there is no Integer status", s);
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean* value) {
-    Instance* in = c;
-    if (in && s == fmi2Terminated && value) {
-        *value = in->terminated ? fmi2True : fmi2False;
-        return fmi2OK;
-    }
-    return refuse(c, "fmi2GetBooleanStatus(%d): only fmi2Terminated is a Boolean status", s);
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String* value) {
-    (void)value;
-    return refuse(c, "fmi2GetStringStatus(%d): there is no String status", s);
-}
+GET_STATUS(fmi2GetStatus, fmi2Status, -1, fmi2OK, "no status of this kind (this FMU never returns fmi2Pending)")
+GET_STATUS(fmi2GetRealStatus, fmi2Real, fmi2LastSuccessfulTime, in->last_successful_time,
+           "only fmi2LastSuccessfulTime is a Real status")
+GET_STATUS(fmi2GetIntegerStatus, fmi2Integer, -1, 0, "there is no Integer status")
+GET_STATUS(fmi2GetBooleanStatus, fmi2Boolean, fmi2Terminated, in->terminated ? fmi2True : fmi2False,
+           "only fmi2Terminated is a Boolean status")
+GET_STATUS(fmi2GetStringStatus, fmi2String, -1, NULL, "there is no String status")
 
 /* Declared by the FMI 2.0 headers for every FMU; not promised by the model description
  * (providesDirectionalDerivative, canInterpolateInputs and maxOutputDerivativeOrder are false/0). */
