@@ -39,7 +39,10 @@ def build_test_slave(out: Path, script: str, class_name: str) -> Path:
     src = out / "src"
     src.mkdir()
     shutil.copy(HERE / "slaves" / script, src)
-    return build_python_fmu(src / script, out / f"{class_name}.fmu", class_name, needsExecutionTool=False)
+    outputs = Path(shutil.copy(HERE / "slaves" / "mwip_test_plant_outputs.py", src))  # imported by the slaves
+    return build_python_fmu(
+        src / script, out / f"{class_name}.fmu", class_name, project_files=(outputs,), needsExecutionTool=False
+    )
 
 
 @pytest.fixture(scope="session")

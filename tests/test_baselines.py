@@ -6,7 +6,7 @@ import math
 
 import pytest
 from hypothesis import given
-from hypothesis import strategies as st
+from strategies import LAW_POINTS
 
 from mwip.core import (
     LQR_GAINS,
@@ -25,14 +25,7 @@ from mwip_cosim.scenario import simulate_closed_loop
 from mwip_cosim.scenario.metrics import late_max_abs
 
 
-@given(
-    theta_b=st.floats(-1.2, 1.2),
-    omega_b=st.floats(-3, 3),
-    omega_w=st.floats(-10, 10),
-    t=st.floats(0, 2),
-    theta0=st.floats(-0.5, 0.5),
-    omega0=st.floats(-1, 1),
-)
+@given(**LAW_POINTS)
 def test_tsmc_gives_reaching_dynamics_on_the_nominal_plant(theta_b, omega_b, omega_w, t, theta0, omega0):
     """On the nominal frictionless plant (f = f^, b = b^, d = 0), S' = -K sat(S/phi), S' from eq. (4)."""
     g = TSMC_GAINS

@@ -38,16 +38,31 @@ def test_simulate_writes_every_output(fmus, tmp_path):
 @pytest.mark.parametrize(
     ("args", "code", "text"),
     [
-        (("--set", "plant.mb=-3"), 1, "plant: parameter mb = -3.0 is out of range: allowed (0, inf)"),
-        (("--set", "controller.phi=0"), 1, "controller: parameter phi = 0.0 is out of range: allowed (0, inf)"),
-        (("--set", "plant.mb"), 2, "expected instance.variable=value"),
-        (("--set", "ctrl.phi=1"), 1, "no instance 'ctrl'"),
-        (("--step", "-1"), 1, "step size must be a positive"),
-        (("--controller", "pid"), 2, "invalid choice"),
+        (("simulate", "--set", "plant.mb=-3"), 1, "plant: parameter mb = -3.0 is out of range: allowed (0, inf)"),
+        (
+            ("simulate", "--set", "controller.phi=0"),
+            1,
+            "controller: parameter phi = 0.0 is out of range: allowed (0, inf)",
+        ),
+        (("simulate", "--set", "plant.mb"), 2, "expected instance.variable=value"),
+        (("simulate", "--set", "ctrl.phi=1"), 1, "no instance 'ctrl'"),
+        (("simulate", "--step", "-1"), 1, "step size must be a positive"),
+        (("simulate", "--controller", "pid"), 2, "invalid choice"),
+        (("verify", "--X", "1,2"), 2, "expected four numbers c1,c2,c3,c4"),
+        (("verify", "--box", "mb=5:1"), 2, "need low <= high"),
+        (("verify", "--box", "mb=-1:2"), 2, "need 0 < low <= high"),
+        (("verify", "--profile", "huge"), 2, "invalid choice"),
     ],
 )
-def test_errors_are_one_line_and_nonzero(fmus, tmp_path, args, code, text):
-    p = run("simulate", "--fmus", str(fmus), "--stop-time", "0.1", "--output", str(tmp_path / "x.csv"), "-q", *args)
+def test_errors_are_one_line_and_nonzero(request, tmp_path, args, code, text):
+    """Bad arguments of ``simulate`` and ``verify``: exit code 2 (usage) or 1 (a one-line error)."""
+    command, *rest = args
+    if command == "simulate":
+        fmus = request.getfixturevalue("fmus")  # verify rejects its arguments before it needs FMUs
+        rest = ["--fmus", str(fmus), "--stop-time", "0.1", "--output", str(tmp_path / "x.csv"), *rest]
+    else:
+        rest = ["--out", str(tmp_path), *rest]
+    p = run(command, "-q", *rest)
     assert p.returncode == code
     assert text in p.stderr
     if code == 1:
@@ -103,21 +118,6 @@ def test_fmpy_simulate_each_fmu_alone(fmus, tmp_path, model):
         if u0 is not None:
             assert float(first["u"]) == pytest.approx(u0, abs=1e-3)
         assert all(np.isfinite(float(x)) for x in lines[-1].split(",")[1:])
-
-
-@pytest.mark.parametrize(
-    ("args", "code", "text"),
-    [
-        (("--X", "1,2"), 2, "expected four numbers c1,c2,c3,c4"),
-        (("--box", "mb=5:1"), 2, "need low <= high"),
-        (("--box", "mb=-1:2"), 2, "need 0 < low <= high"),
-        (("--profile", "huge"), 2, "invalid choice"),
-    ],
-)
-def test_verify_rejects_bad_arguments(tmp_path, args, code, text):
-    p = run("verify", "--out", str(tmp_path), "-q", *args)
-    assert p.returncode == code
-    assert text in p.stderr
 
 
 def test_lqr_command_prints_gains_that_the_fmu_accepts(fmus, tmp_path):

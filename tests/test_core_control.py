@@ -9,6 +9,7 @@ import pytest
 import scipy.linalg
 from hypothesis import given
 from hypothesis import strategies as st
+from strategies import LAW_POINTS
 
 from mwip.core import (
     NOMINAL,
@@ -53,16 +54,7 @@ def test_sat_and_sgn():
     assert [switching(x, 0.0) for x in (-1e-9, 0.0, 1e-9)] == [-1.0, 0.0, 1.0]
 
 
-@given(
-    theta_b=st.floats(-1.2, 1.2),
-    omega_b=st.floats(-3, 3),
-    omega_w=st.floats(-10, 10),
-    t=st.floats(0, 2),
-    theta0=st.floats(-0.5, 0.5),
-    omega0=st.floats(-1, 1),
-    tau_ex=st.floats(-200, 200),
-    phi=st.sampled_from([0.0, 0.05]),
-)
+@given(**LAW_POINTS, tau_ex=st.floats(-200, 200), phi=st.sampled_from([0.0, 0.05]))
 def test_law_gives_reaching_dynamics_on_the_nominal_plant(theta_b, omega_b, omega_w, t, theta0, omega0, tau_ex, phi):
     """With the true plant equal to the nominal one and an exact estimate, A S' = -k sw(S).
 

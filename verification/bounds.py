@@ -51,21 +51,21 @@ def a_lower_bound_identity() -> bool:
     return sp.expand(m11 * m22 - m12**2 - positive_sum) == 0
 
 
-def positive_angle(p: MwipParams) -> float:
+def positive_angle(*params: MwipParams) -> float:
     """Largest ``theta*`` with ``m11 + m12 cos(theta_b) > 0`` for all ``|theta_b| < theta*`` (pi: all angles).
 
     Parameters
     ----------
-    p : MwipParams
-        Parameters.
+    *params : MwipParams
+        Parameter sets (e.g. the corners of a box); ``theta*`` holds for all of them.
 
     Returns
     -------
     float
-        ``theta*`` [rad], from the constants of eq. (3).
+        ``theta*`` [rad], from the constants of eq. (3): the smallest over ``params``.
     """
-    k = inertia(p)
-    return math.pi if k.m11 > k.m12 else math.acos(-k.m11 / k.m12)
+    ks = [inertia(p) for p in params]
+    return min(math.pi if k.m11 > k.m12 else math.acos(-k.m11 / k.m12) for k in ks)
 
 
 def _d2(p: MwipParams, theta_b: float) -> float:
@@ -101,7 +101,7 @@ def claim_a_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
     )
     d2_nominal = run_property(angles, lambda th: -_d2(NOMINAL, th), profile, seed + 1)
     d2_box = run_property(st.tuples(params_in(box, NOMINAL), angles), lambda x: -_d2(x[0], x[1]), profile, seed + 2)
-    box_angle = min(positive_angle(p) for p in box.corners(NOMINAL))
+    box_angle = positive_angle(*box.corners(NOMINAL))
     d2_box_in = run_property(
         st.tuples(params_in(box, NOMINAL), st.floats(-box_angle, box_angle, exclude_min=True, exclude_max=True)),
         lambda x: -_d2(x[0], x[1]),
@@ -162,12 +162,8 @@ def claim_q_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
 
     Parameters
     ----------
-    box : UncertaintyBox
-        Body-parameter ranges.
-    profile : Profile
-        Examples per property.
-    seed : int
-        Hypothesis seed.
+    box, profile, seed
+        As in :func:`claim_a_positive`.
 
     Returns
     -------
@@ -181,7 +177,7 @@ def claim_q_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
         "true": run_property(angles, lambda th: -q(TRUE, th), profile, seed + 1),
         "box": run_property(st.tuples(params_in(box), angles), lambda x: -q(*x), profile, seed + 2),
     }
-    box_angle = min(positive_angle(p) for p in box.corners(TRUE))
+    box_angle = positive_angle(*box.corners(TRUE))
     certified = run_property(
         st.tuples(params_in(box), st.floats(-box_angle, box_angle, exclude_min=True, exclude_max=True)),
         lambda x: -q(*x),

@@ -10,11 +10,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from mwip_cosim.reporting.files import atomic_write
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    atomic_write(path, lambda f: f.write(text))
+from mwip_cosim.reporting.files import atomic_write_text
 
 
 def _json_default(x: object) -> object:
@@ -42,7 +38,7 @@ def as_json(summary: dict) -> dict:
     Parameters
     ----------
     summary : dict
-        Raw summary.
+        Raw summary, as :func:`verification.verify` builds it (numpy values, non-finite floats).
 
     Returns
     -------
@@ -195,10 +191,8 @@ def html_report(summary: dict, figures: list[str]) -> str:
 
     Parameters
     ----------
-    summary : dict
-        From :func:`verification.verify`.
-    figures : list of str
-        PNG names to show.
+    summary, figures
+        As in :func:`markdown`.
 
     Returns
     -------
@@ -286,7 +280,7 @@ def write_reports(out: Path, summary: dict, figures: dict) -> None:
     """
     out.mkdir(parents=True, exist_ok=True)
     names = plot_figures(out, figures)
-    _atomic_write(out / "summary.json", json.dumps(_clean(summary), indent=2, default=_json_default) + "\n")
-    _atomic_write(out / "report.md", markdown(summary, names))
-    _atomic_write(out / "report.html", html_report(summary, names))
-    _atomic_write(out / "junit.xml", junit(summary))
+    atomic_write_text(out / "summary.json", json.dumps(_clean(summary), indent=2, default=_json_default) + "\n")
+    atomic_write_text(out / "report.md", markdown(summary, names))
+    atomic_write_text(out / "report.html", html_report(summary, names))
+    atomic_write_text(out / "junit.xml", junit(summary))

@@ -359,41 +359,27 @@ def reaching_cases(gains: TsmcNdoGains = TSMC_NDO_GAINS) -> list[dict]:
     const = (40.0, 0.0, math.pi / 2)
     out = []
     for switching, g, target in (("sat", gains, gains.phi), ("sgn", replace(gains, phi=0.0), 0.0)):
-        out += [
-            _reaching_case(
-                f"{switching}: v off, paper plant and disturbance",
-                x_paper,
-                off,
-                TRUE,
-                PAPER_DISTURBANCE,
-                None,
-                g,
-                target,
-                40.0,
-            ),
-            _reaching_case(
-                f"{switching}: cubic from -10 deg, body at -5 deg",
+        # name, x(0), cubic, true plant, tau_ex, tau_d_hat(0) (None: 0)
+        cases = (
+            ("v off, paper plant and disturbance", x_paper, off, TRUE, PAPER_DISTURBANCE, None),
+            (
+                "cubic from -10 deg, body at -5 deg",
                 x_5,
                 cubic_coefficients(x_paper[2], 0.0, g.Tf),
                 TRUE,
                 PAPER_DISTURBANCE,
                 None,
-                g,
-                target,
-                40.0,
             ),
-            _reaching_case(
-                f"{switching}: v off, -20 deg, nominal = true plant, constant tau_ex, exact tau_d_hat(0)",
+            (
+                "v off, -20 deg, nominal = true plant, constant tau_ex, exact tau_d_hat(0)",
                 (0.0, 0.0, -20 * math.pi / 180, 0.0),
                 off,
                 NOMINAL,
                 const,
                 (40.0, 0.0),
-                g,
-                target,
-                40.0,
             ),
-        ]
+        )
+        out += [_reaching_case(f"{switching}: {name}", *case, g, target, 40.0) for name, *case in cases]
     return out
 
 

@@ -4,7 +4,8 @@ The master is generic; this FMU checks that it stops on a failed step, says
 which FMU failed and when, and keeps the rows recorded before.
 """
 
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+from mwip_test_plant_outputs import register_plant_outputs
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
 
@@ -15,18 +16,9 @@ class FailingPlant(Fmi2Slave):
         super().__init__(**kwargs)
         self.u = 0.0
         self.fail_time = 0.5
-        self.theta_w = self.omega_w = self.theta_b = self.omega_b = 0.0
         self.register_variable(Real("u", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous))
         self.register_variable(Real("fail_time", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
-        for name in ("theta_w", "omega_w", "theta_b", "omega_b"):
-            self.register_variable(
-                Real(
-                    name,
-                    causality=Fmi2Causality.output,
-                    variability=Fmi2Variability.continuous,
-                    initial=Fmi2Initial.exact,
-                )
-            )
+        register_plant_outputs(self)
 
     def to_xml(self, model_options=None):
         """Declare that no output depends on the input at the same instant (no feedthrough)."""

@@ -12,7 +12,8 @@ does, the step completes and the KeyboardInterrupt arrives in the host after the
 import os
 import signal
 
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+from mwip_test_plant_outputs import register_plant_outputs
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
 
@@ -25,19 +26,10 @@ class RaisingSlave(Fmi2Slave):
         self.raise_time = 0.002
         self.raise_at_init = 0.0
         self.interrupt_in_step = 0.0
-        self.theta_w = self.omega_w = self.theta_b = self.omega_b = 0.0
         self.register_variable(Real("u", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous))
         for name in ("raise_time", "raise_at_init", "interrupt_in_step"):
             self.register_variable(Real(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
-        for name in ("theta_w", "omega_w", "theta_b", "omega_b"):
-            self.register_variable(
-                Real(
-                    name,
-                    causality=Fmi2Causality.output,
-                    variability=Fmi2Variability.continuous,
-                    initial=Fmi2Initial.exact,
-                )
-            )
+        register_plant_outputs(self)
 
     def exit_initialization_mode(self):
         # A message with '%' in it: a printf-formatting host must show it as it is.

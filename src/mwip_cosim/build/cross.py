@@ -138,7 +138,7 @@ def cross_compile_runtime(platform: str, out: Path) -> Path:
     Returns
     -------
     pathlib.Path
-        The library.
+        The library, named as :data:`LIBRARY_NAMES` says.
 
     Raises
     ------

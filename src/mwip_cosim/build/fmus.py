@@ -448,7 +448,7 @@ def main(argv: list[str] | None = None) -> int:
     Parameters
     ----------
     argv : list of str, optional
-        Arguments; ``sys.argv[1:]`` by default.
+        Arguments (``--out DIR``, ``--model NAME`` repeatable); ``sys.argv[1:]`` by default.
 
     Returns
     -------
@@ -479,7 +479,7 @@ def variables_markdown(path: str | Path) -> str:
     Parameters
     ----------
     path : str or pathlib.Path
-        The FMU.
+        The FMU; only its ``modelDescription.xml`` is read.
 
     Returns
     -------

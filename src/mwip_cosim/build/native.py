@@ -147,7 +147,7 @@ def compile_runtime(out: Path) -> Path:
     Parameters
     ----------
     out : pathlib.Path
-        Directory for the library.
+        Directory for the library; it must exist.
 
     Returns
     -------

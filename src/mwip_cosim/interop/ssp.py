@@ -288,7 +288,7 @@ def export_ssp(
     Parameters
     ----------
     fmus_dir : str or pathlib.Path
-        Directory of the built FMUs.
+        Directory of the built FMUs, copied into the package's ``resources/``.
     out : str or pathlib.Path
         The ``.ssp`` file to write (atomically).
     controller : str, optional
@@ -372,7 +372,7 @@ def ssp_experiment(ssp: str | Path) -> tuple[float, float, float]:
     Parameters
     ----------
     ssp : str or pathlib.Path
-        The package.
+        The package; its step is read from the OSP annotation :func:`export_ssp` writes.
 
     Returns
     -------

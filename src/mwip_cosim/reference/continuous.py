@@ -12,17 +12,13 @@ References
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from mwip.core import (
-    NOMINAL,
-    PAPER_DISTURBANCE,
-    PAPER_INITIAL_STATE,
-    TRUE,
     TSMC_NDO_GAINS,
     Inertia,
     MwipParams,
@@ -39,7 +35,7 @@ from mwip.core import (
     tsmc_ndo_torque,
     tsmc_torque,
 )
-from mwip_cosim.scenario import CONTROLLER_OUTPUTS, STATES
+from mwip_cosim.scenario import CONTROLLER_OUTPUTS, PAPER, STATES, Scenario
 
 #: Columns of :class:`ReferenceResult`.
 COLUMNS = (*STATES, *CONTROLLER_OUTPUTS)
@@ -151,10 +147,8 @@ class ClosedLoop:
 
         Parameters
         ----------
-        t : float
-            Time [s].
-        y : numpy.ndarray
-            Closed-loop state.
+        t, y
+            As in :meth:`law`.
         u : float
             Motor torque [N.m].
 
@@ -171,10 +165,8 @@ class ClosedLoop:
 
         Parameters
         ----------
-        t : float
-            Time [s].
-        y : numpy.ndarray
-            Closed-loop state.
+        t, y
+            Time [s] and closed-loop state, as in :meth:`law`.
 
         Returns
         -------
@@ -291,55 +283,53 @@ class ClosedLoop:
 
 def simulate_reference(
     t_eval: np.ndarray,
-    plant: MwipParams = TRUE,
-    nominal: MwipParams = NOMINAL,
+    scenario: Scenario = PAPER,
     gains: TsmcNdoGains = TSMC_NDO_GAINS,
-    initial_state: tuple[float, float, float, float] = PAPER_INITIAL_STATE,
-    disturbance: tuple[float, float, float] = PAPER_DISTURBANCE,
     rtol: float = 1e-10,
     atol: float = 1e-12,
     tsmc: TsmcGains | None = None,
+    **changes: object,
 ) -> ReferenceResult:
     """Integrate the continuous-time closed loop of the paper's scenario, eqs. (4), (13), (16), (25) of [1]_.
 
-    The cubic (33) comes from ``initial_state`` and the observer starts at
+    The cubic (33) comes from the initial state and the observer starts at
     ``tau_d_hat(0) = 0``, as in the FMUs.
 
     Parameters
     ----------
     t_eval : numpy.ndarray
         Increasing output times [s], starting at the start time.
-    plant : MwipParams, optional
-        True parameters.
-    nominal : MwipParams, optional
-        Nominal parameters of the controller and observer.
+    scenario : Scenario, optional
+        True and nominal parameters, initial state (at ``t_eval[0]``) and disturbance;
+        ``t_eval`` stands for its horizon and step.
     gains : TsmcNdoGains, optional
         Table 3 design parameters.
-    initial_state : tuple of float, optional
-        ``(theta_w, omega_w, theta_b, omega_b)`` at ``t_eval[0]``.
-    disturbance : tuple of float, optional
-        ``(amplitude, omega, phase)`` of eq. (31).
     rtol, atol : float, optional
         Tolerances of the DOP853 integrator.
     tsmc : TsmcGains, optional
         Run the TSMC baseline instead of the TSMC-NDO.
+    **changes
+        Fields of ``scenario`` replaced for this run (``plant=``, ``disturbance=`` ...), as
+        :func:`dataclasses.replace` takes them.
 
     Returns
     -------
     ReferenceResult
         The trajectory and the controller signals at ``t_eval``.
     """
+    s = replace(scenario, **changes)
+    x0 = s.initial_state
     t_eval = np.asarray(t_eval, dtype=float)
     loop = ClosedLoop(
-        plant,
-        nominal,
+        s.plant,
+        s.nominal,
         gains,
-        tuple(disturbance),
-        cubic_coefficients(initial_state[2], initial_state[3], (tsmc or gains).Tf),
+        tuple(s.disturbance),
+        cubic_coefficients(x0[2], x0[3], (tsmc or gains).Tf),
         start_time=float(t_eval[0]),
         tsmc=tsmc,
     )
-    y, _, diverged = loop.integrate(loop.initial(initial_state), t_eval, rtol=rtol, atol=atol)
+    y, _, diverged = loop.integrate(loop.initial(x0), t_eval, rtol=rtol, atol=atol)
     if diverged is not None:
         raise RuntimeError(f"the continuous-time closed loop diverged at t = {diverged:.6g} s")
     return ReferenceResult(t=t_eval, columns=loop.signals(t_eval, y))

@@ -9,11 +9,13 @@ nothing but :mod:`mwip.core`.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from mwip.core import NOMINAL, PAPER_DISTURBANCE, PAPER_INITIAL_STATE, TRUE, TSMC_NDO_GAINS, MwipParams, TsmcNdoGains
+from mwip.core import TSMC_NDO_GAINS, TsmcNdoGains
 from mwip.core.components import PlantModel, TsmcNdoController
-from mwip_cosim.scenario import CONTROLLER_OUTPUTS, STATES
+from mwip_cosim.scenario import CONTROLLER_OUTPUTS, PAPER, STATES, Scenario
 
 #: Columns of :func:`simulate_inprocess`, named as in the co-simulation CSV.
 COLUMNS = ("time", *(f"plant.{name}" for name in STATES), *(f"controller.{name}" for name in CONTROLLER_OUTPUTS))
@@ -22,13 +24,11 @@ COLUMNS = ("time", *(f"plant.{name}" for name in STATES), *(f"controller.{name}"
 def simulate_inprocess(
     step: float,
     stop_time: float,
-    plant: MwipParams = TRUE,
-    nominal: MwipParams = NOMINAL,
+    scenario: Scenario = PAPER,
     gains: TsmcNdoGains = TSMC_NDO_GAINS,
-    initial_state: tuple[float, float, float, float] = PAPER_INITIAL_STATE,
-    disturbance: tuple[float, float, float] = PAPER_DISTURBANCE,
     max_substep: float = 1e-3,
     start_time: float = 0.0,
+    **changes: object,
 ) -> np.ndarray:
     """Step the plant and the TSMC-NDO in-process with sample-and-hold coupling.
 
@@ -38,29 +38,27 @@ def simulate_inprocess(
         Communication step ``h`` [s].
     stop_time : float
         End time [s]; ``stop_time - start_time`` must be a whole number of steps.
-    plant : MwipParams, optional
-        True parameters.
-    nominal : MwipParams, optional
-        Nominal parameters of the controller.
+    scenario : Scenario, optional
+        The plant, the controller's model, the initial state at the start and the disturbance
+        (``step`` and ``stop_time`` are given apart).
     gains : TsmcNdoGains, optional
         Table 3 design parameters.
-    initial_state : tuple of float, optional
-        ``(theta_w, omega_w, theta_b, omega_b)`` at the start.
-    disturbance : tuple of float, optional
-        ``(amplitude, omega, phase)`` of eq. (31).
     max_substep : float, optional
         The plant's largest RK4 substep [s].
     start_time : float, optional
         Start time [s].
+    **changes
+        Fields of ``scenario`` to replace, e.g. ``plant=NOMINAL`` (see :func:`dataclasses.replace`).
 
     Returns
     -------
     numpy.ndarray
         One row per ``t_k = start_time + k h``, columns :data:`COLUMNS`.
     """
+    s = replace(scenario, **changes)
     n = round((stop_time - start_time) / step)
-    model = PlantModel(plant, initial_state, disturbance, max_substep)
-    controller = TsmcNdoController(nominal, gains, start_time=start_time, inputs=initial_state)
+    model = PlantModel(s.plant, s.initial_state, s.disturbance, max_substep)
+    controller = TsmcNdoController(s.nominal, gains, start_time=start_time, inputs=s.initial_state)
     out = np.empty((n + 1, len(COLUMNS)))
     for k in range(n + 1):
         t = start_time + k * step

@@ -172,10 +172,8 @@ def simulate_closed_loop(
 
     Parameters
     ----------
-    fmus_dir : str or pathlib.Path
-        Directory of the built FMUs.
-    controller : str, optional
-        A key of :data:`CONTROLLERS`.
+    fmus_dir, controller
+        The FMUs, as in :func:`closed_loop_fmus`.
     stop_time : float, optional
         End time [s].
     step : float, optional
