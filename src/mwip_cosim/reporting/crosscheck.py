@@ -53,9 +53,9 @@ def write_crosscheck(report: CrosscheckReport, out: str | Path) -> None:
     Parameters
     ----------
     report : CrosscheckReport
-        From :func:`~mwip_cosim.interop.crosscheck.crosscheck`.
+        The runs of :func:`~mwip_cosim.interop.crosscheck.crosscheck` and their agreement.
     out : str or pathlib.Path
-        Output directory.
+        The directory that holds the run's ``closed_loop.ssp`` (the report refers to it).
     """
     out = Path(out)
     atomic_write_json(out / "crosscheck.json", report.to_json())
