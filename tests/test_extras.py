@@ -49,3 +49,20 @@ def test_sweep_without_its_extra_is_one_line_and_exit_1(monkeypatch, capsys, tmp
         "mwip-cosim: error: mwip-cosim sweep needs the [sweep] extra (distributed not installed): "
         "pip install 'mwip-cosim[sweep]'"
     ]
+
+
+def test_the_core_commands_import_without_any_extra():
+    """A fresh interpreter in which the extras' modules cannot be imported still runs the core path."""
+    import subprocess
+    import sys
+
+    blocked = ["dask", "distributed", "pandas", "pyarrow", "libcosimpy", "fmu_manipulation_toolbox", "ziglang"]
+    script = (
+        "import sys\n"
+        f"for name in {blocked!r}: sys.modules[name] = None  # import raises ImportError\n"
+        "import mwip_cosim.cli, mwip_cosim.reporting.paper, mwip_cosim.master, verification.runner\n"
+        "sys.exit(mwip_cosim.cli.main(['lqr']))\n"
+    )
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "K1=" in run.stdout

@@ -24,11 +24,11 @@ SOURCES = {
 ALLOWED: dict[str, set[str]] = {
     "mwip.core": set(),
     "mwip.fmi": {"mwip.core"},
-    "mwip_cosim.reporting.files": set(),
-    "mwip_cosim.master": {"mwip_cosim.reporting.files"},
+    "mwip_cosim.files": set(),
+    "mwip_cosim.master": {"mwip_cosim.files"},
     "mwip_cosim.extras": {"mwip_cosim.master"},
     "mwip_cosim.scenario": {"mwip.core", "mwip_cosim.master"},
-    "mwip_cosim.build": {"mwip", "mwip.core", "mwip_cosim.scenario"},
+    "mwip_cosim.build": {"mwip", "mwip.core", "mwip_cosim.files", "mwip_cosim.scenario"},
     "mwip_cosim.reference": {"mwip.core", "mwip_cosim.scenario"},
     "mwip_cosim.interop": {
         "mwip.core",
@@ -36,7 +36,7 @@ ALLOWED: dict[str, set[str]] = {
         "mwip_cosim.extras",
         "mwip_cosim.master",
         "mwip_cosim.reference",
-        "mwip_cosim.reporting.files",
+        "mwip_cosim.files",
         "mwip_cosim.scenario",
     },
     "mwip_cosim.studies": {
@@ -46,7 +46,7 @@ ALLOWED: dict[str, set[str]] = {
         "mwip_cosim.interop",
         "mwip_cosim.master",
         "mwip_cosim.reference",
-        "mwip_cosim.reporting.files",
+        "mwip_cosim.files",
         "mwip_cosim.scenario",
     },
     "verification": {
@@ -54,7 +54,7 @@ ALLOWED: dict[str, set[str]] = {
         "mwip_cosim.build",
         "mwip_cosim.master",
         "mwip_cosim.reference",
-        "mwip_cosim.reporting.files",
+        "mwip_cosim.files",
         "mwip_cosim.scenario",
     },
     # Renders what the studies and the cross-check return (and runs them for the CLI: compute, then write).
@@ -63,7 +63,7 @@ ALLOWED: dict[str, set[str]] = {
         "mwip_cosim.build",
         "mwip_cosim.interop",
         "mwip_cosim.master",
-        "mwip_cosim.reporting.files",
+        "mwip_cosim.files",
         "mwip_cosim.scenario",
         "mwip_cosim.studies",
     },

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from mwip_cosim.reporting.files import atomic_write_json, atomic_write_text
+from mwip_cosim.files import atomic_write_json, atomic_write_text
 from mwip_cosim.reporting.progress import progress
 
 

@@ -10,7 +10,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from mwip_cosim.reporting.files import atomic_write_text
+from mwip_cosim.files import atomic_savefig, atomic_write_text
 
 
 def _json_default(x: object) -> object:
@@ -82,8 +82,7 @@ def plot_figures(out: Path, figures: dict) -> list[str]:
     ax.set(xlabel="time [s]", ylabel="S [rad/s]", title="Sliding variable S(t), paper scenario (dotted: ±φ)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.savefig(out / "S.png", dpi=110)
-    plt.close(fig)
+    atomic_savefig(fig, out / "S.png", dpi=110)
     names.append("S.png")
 
     fig, ax = plt.subplots(figsize=(10, 4), constrained_layout=True)
@@ -93,8 +92,7 @@ def plot_figures(out: Path, figures: dict) -> list[str]:
     ax.set(xlabel="time [s]", ylabel="N·m", title="Observer error along the co-simulated paper scenario")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    fig.savefig(out / "tau_tilde.png", dpi=110)
-    plt.close(fig)
+    atomic_savefig(fig, out / "tau_tilde.png", dpi=110)
     names.append("tau_tilde.png")
 
     cases = figures["cases"]
@@ -108,8 +106,7 @@ def plot_figures(out: Path, figures: dict) -> list[str]:
     ax.set_title("Reaching time: measured against the bound from (29)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both", axis="y")
-    fig.savefig(out / "reaching_time.png", dpi=110)
-    plt.close(fig)
+    atomic_savefig(fig, out / "reaching_time.png", dpi=110)
     names.append("reaching_time.png")
 
     curve = np.array(figures["lmi_curve"])
@@ -122,8 +119,7 @@ def plot_figures(out: Path, figures: dict) -> list[str]:
     )
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    fig.savefig(out / "lmi_rate.png", dpi=110)
-    plt.close(fig)
+    atomic_savefig(fig, out / "lmi_rate.png", dpi=110)
     names.append("lmi_rate.png")
     return names
 

@@ -455,6 +455,7 @@ def cmd_sweep(
     int
         Exit code.
     """
+    from mwip_cosim.extras import SWEEP, require_extra
     from mwip_cosim.reporting.sweep import write_report
     from mwip_cosim.scenario.box import CONTROLLER_NAMES, parse_box
     from mwip_cosim.studies.sweep import sweep
@@ -463,6 +464,7 @@ def cmd_sweep(
         raise argparse.ArgumentTypeError(f"--workers {workers}: need at least 1")
     controllers = CONTROLLER_NAMES if controller == "all" else (controller,)
     ranges = parse_box(box)
+    require_extra(SWEEP, "sweep", "mwip-cosim sweep")  # before the progress bar opens
     with progress_bar(f"sweep of {samples} samples", samples * len(controllers), enabled=not quiet) as bar:
         # In the order of sweep's parameters, which have these names.
         table = sweep(fmus, out, samples, seed, controllers, stop_time, step, workers, scheduler, ranges, bar.count)
@@ -506,8 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="co-simulate the plant FMU with a controller FMU")
     p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
     p.add_argument("--controller", default="tsmc-ndo", choices=sorted(CONTROLLERS), help="controller FMU")
-    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default 30)")
-    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
+    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default %(default)g)")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default %(default)g)")
     p.add_argument(
         "--set",
         action="append",
@@ -532,14 +534,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="parameter binding, e.g. plant.mb=300; the controller's input start values follow plant.*0",
     )
     p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="default experiment end time [s]")
-    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default %(default)g)")
     p.set_defaults(execute=cmd_export_ssp)
 
     p = sub.add_parser("crosscheck", help="run the closed loop in our master, fmpy's SSP master and libcosim")
     p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
     p.add_argument("--controller", default="tsmc-ndo", choices=sorted(CONTROLLERS), help="controller FMU")
-    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default 30)")
-    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
+    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default %(default)g)")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default %(default)g)")
     p.add_argument("--out", default="reports/crosscheck", help="output directory (default reports/crosscheck)")
     p.add_argument(
         "--master",
@@ -565,7 +567,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="reports/perf", help="output directory (default reports/perf)")
     p.add_argument("--repeats", type=int, default=3, help="runs per measurement; medians are reported (default 3)")
     p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="horizon [s] (default 30)")
-    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default %(default)g)")
     p.add_argument("--verify", action="append", default=[], choices=["ci", "thorough"], help="also time verify")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(execute=cmd_bench)
@@ -576,8 +578,8 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--workers", type=int, default=2, help="workers of a local dask cluster (default 2)")
     where.add_argument("--scheduler", default=None, metavar="ADDRESS", help="use an existing dask scheduler")
     p.add_argument("--seed", type=int, default=0, help="seed of the scrambled Sobol sequence (default 0)")
-    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default 30)")
-    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
+    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default %(default)g)")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default %(default)g)")
     p.add_argument("--controller", default="tsmc-ndo", choices=[*sorted(CONTROLLERS), "all"], help="controller(s)")
     p.add_argument("--box", default="", help="ranges replacing the default box, e.g. mb=150:400,theta_b0=-0.3:0.3")
     p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
@@ -588,8 +590,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("paper", help="the paper's study: 3 controllers, Figs. 2-6, metrics, studies into reports/paper")
     p.add_argument("--out", default="reports/paper", help="output directory (default reports/paper)")
     p.add_argument("--fmus", default="build/fmus", help="FMU directory; built there if missing or stale")
-    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default 0.001)")
-    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default 30)")
+    p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default %(default)g)")
+    p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default %(default)g)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--no-studies", action="store_true", help="skip the step and boundary-layer studies (minutes)")
     p.set_defaults(execute=cmd_paper)

@@ -13,6 +13,10 @@ from collections.abc import Sequence
 
 from mwip_cosim.master import CosimError
 
+#: What each extra brings that a command imports (top-level module names).
+SWEEP = ("pandas", "pyarrow", "distributed")
+LIBCOSIM = ("libcosimpy",)
+
 
 class MissingExtraError(CosimError):
     """A command needs an extra of the install that is not there."""

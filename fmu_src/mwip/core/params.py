@@ -217,6 +217,13 @@ TSMC_NDO_GAINS = TsmcNdoGains()
 TSMC_GAINS = TsmcGains()
 LQR_GAINS = LqrGains()
 
+#: The MWIP's state x of eq. (4), in this order: the plant's outputs, every controller's inputs.
+STATE = ("theta_w", "omega_w", "theta_b", "omega_b")
+
+#: Section 4 of [1]_: the simulation runs 0-30 s with the step h = 1 ms (the FMUs' default experiment).
+PAPER_STOP_TIME = 30.0
+PAPER_STEP = 1e-3
+
 #: Section 4 of [1]_: ``(theta_w, omega_w, theta_b, omega_b)`` at t = 0.
 PAPER_INITIAL_STATE = (0.0, 0.0, -10.0 * math.pi / 180.0, 0.0)
 

@@ -13,10 +13,10 @@ from typing import Any, ClassVar
 
 from pythonfmu.enums import Fmi2Status
 
-from ..core.params import PAPER_INITIAL_STATE, MwipParams
+from ..core.params import PAPER_INITIAL_STATE, STATE, MwipParams
 from ..core.validation import nominal_model
 from .slave import MwipSlave
-from .variables import STATE, STATE_UNITS
+from .variables import STATE_UNITS
 
 OUTPUTS = ("u", "S", "tau_d1_hat", "tau_d2_hat", "v")
 OUTPUT_UNITS = ("N.m", "rad/s", "N.m", "N.m", "rad")
@@ -45,7 +45,7 @@ class ControllerSlave(MwipSlave):
     """Base of the controller FMUs: a core :class:`~mwip.core.components.SampledController` behind the common I/O.
 
     A controller FMU states its interface as data: ``parameter_groups``, and
-    the texts of the inputs (the plant's state, :data:`~.variables.STATE`)
+    the texts of the inputs (the plant's state, :data:`mwip.core.params.STATE`)
     and of the outputs (:data:`OUTPUTS`) in :attr:`input_texts`,
     :attr:`output_texts`, with the inputs every output depends on at the same
     instant in :attr:`feedthrough`.

@@ -8,7 +8,7 @@ from .controller import ControllerSlave
 
 
 class LqrController(ControllerSlave):
-    """``u = -(K1 omega_w + K2 theta_b + K3 omega_b)`` with the paper's ``K = [-43.141, -962.2, -255.2]``.
+    """``u = -(K1 omega_w + K2 theta_b + K3 omega_b)`` with the paper's K (:data:`mwip.core.params.LQR_GAINS`).
 
     Drop-in replacement for ``TsmcNdoController.fmu``: same inputs and outputs; ``S``, ``tau_d1_hat``,
     ``tau_d2_hat`` and ``v`` are 0. ``mwip_cosim.studies.lqr`` computes other gains from the linearised
@@ -22,7 +22,8 @@ class LqrController(ControllerSlave):
 
     description = (
         "LQR baseline of Ri et al., Math. Probl. Eng. 2014, 284216, Section 4: u = -K [omega_w, theta_b, omega_b], "
-        "K = [-43.141, -962.2, -255.2] (decimal points restored from the OCR, see docs/equations.md)."
+        f"K = [{LQR_GAINS.K1:g}, {LQR_GAINS.K2:g}, {LQR_GAINS.K3:g}] "
+        "(decimal points restored from the OCR, see docs/equations.md)."
     )
 
     parameter_groups = (

@@ -5,9 +5,9 @@ from __future__ import annotations
 from pythonfmu.enums import Fmi2Status
 
 from ..core.components import PlantModel
-from ..core.params import PAPER_DISTURBANCE, PAPER_INITIAL_STATE, TRUE, MwipParams
+from ..core.params import PAPER_DISTURBANCE, PAPER_INITIAL_STATE, STATE, TRUE, MwipParams
 from .slave import MwipSlave
-from .variables import STATE, STATE_UNITS
+from .variables import STATE_UNITS
 
 _INITIAL = tuple(f"{name}0" for name in STATE)
 _DISTURBANCE = ("tau_ex_amplitude", "tau_ex_omega", "tau_ex_phase")

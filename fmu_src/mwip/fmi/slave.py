@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
+from ..core.params import PAPER_STEP, PAPER_STOP_TIME
 from .guard import GuardedAccess
 from .parameters import ParameterStore
 from .state import FmuState
@@ -36,4 +37,4 @@ class MwipSlave(GuardedAccess, FmuState, ParameterStore, Variables, Fmi2Slave):
 
     author = "mwip-cosim developers"
     license = "MIT"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=30.0, step_size=1e-3)
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=PAPER_STOP_TIME, step_size=PAPER_STEP)

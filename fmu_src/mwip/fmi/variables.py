@@ -41,8 +41,7 @@ UNITS: dict[str, dict[str, int]] = {
     "kg2.m4/s2": {"kg": 2, "m": 4, "s": -2},
 }
 
-#: The MWIP's state x of eq. (4), in this order: the plant's outputs, the controllers' inputs.
-STATE = ("theta_w", "omega_w", "theta_b", "omega_b")
+#: The units of :data:`mwip.core.params.STATE`.
 STATE_UNITS = ("rad", "rad/s", "rad", "rad/s")
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import os
 import shutil
 import sys
 import tempfile
@@ -30,6 +29,7 @@ from mwip_cosim.build.native import (
     build_libpython,
     compile_runtime,
 )
+from mwip_cosim.files import atomic_write
 
 #: Default output directory of :func:`build_fmus`.
 DEFAULT_OUT = Path("build") / "fmus"
@@ -135,21 +135,23 @@ def install_runtime(fmu: Path, binaries: dict[str, Path], class_name: str) -> No
     """
     import re
 
-    tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(fmu) as src:
         xml = src.read("modelDescription.xml").decode()
         module = src.read("resources/slavemodule.txt").decode().strip()
         model = re.search(r'modelIdentifier="([^"]+)"', xml).group(1)
         guid = re.search(r'guid="([^"]+)"', xml).group(1)
         config = f"module={module}\nclass={class_name}\nguid={guid}\nlibpython={build_libpython()}\n"
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
-            for item in src.infolist():
-                if not item.filename.startswith("binaries/"):
-                    dst.writestr(item, src.read(item))
-            dst.writestr(f"resources/{RUNTIME_FILE}", config)
-            for platform, library in sorted(binaries.items()):
-                dst.write(library, f"binaries/{platform}/{model}.{LIBRARY_EXTENSIONS[platform]}")
-    os.replace(tmp, fmu)
+
+        def write(f) -> None:
+            with zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as dst:
+                for item in src.infolist():
+                    if not item.filename.startswith("binaries/"):
+                        dst.writestr(item, src.read(item))
+                dst.writestr(f"resources/{RUNTIME_FILE}", config)
+                for platform, library in sorted(binaries.items()):
+                    dst.write(library, f"binaries/{platform}/{model}.{LIBRARY_EXTENSIONS[platform]}")
+
+        atomic_write(fmu, write, binary=True)
 
 
 def build_python_fmu(

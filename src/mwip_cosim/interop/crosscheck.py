@@ -41,8 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mwip_cosim.extras import LIBCOSIM, require_extra
 from mwip_cosim.master import CosimError
-from mwip_cosim.scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, closed_loop_fmus, simulate_closed_loop
+from mwip_cosim.scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, STATES, closed_loop_fmus, simulate_closed_loop
 from mwip_cosim.scenario.metrics import late_max_abs
 
 #: The masters ``mwip-cosim crosscheck`` runs, in table order.
@@ -57,7 +58,7 @@ TOLERANCES = {
 }
 
 #: The compared signals.
-SIGNALS = ("plant.theta_w", "plant.omega_w", "plant.theta_b", "plant.omega_b", "controller.u")
+SIGNALS = (*(f"plant.{name}" for name in STATES), "controller.u")
 
 
 @dataclass
@@ -267,6 +268,8 @@ def crosscheck(
     unknown = set(masters) - set(MASTERS)
     if unknown:
         raise CosimError(f"unknown master(s) {', '.join(sorted(unknown))}; choose from {', '.join(MASTERS)}")
+    if "libcosim" in masters:  # before the runs of the other masters, not after them
+        require_extra(LIBCOSIM, "interop", "the libcosim run of mwip-cosim crosscheck (--master fmpy-ssp runs without)")
     say = progress or (lambda line: None)
     say(f"crosscheck: mwip-cosim (Gauss-Seidel), {controller}, {stop_time:g} s at h = {step:g} s")
     ours = _ours(fmus, controller, stop_time, step, "gauss-seidel")

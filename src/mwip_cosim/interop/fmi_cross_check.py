@@ -25,14 +25,13 @@ bit). The run is 5 s at 1 ms, which keeps every file under the repository's
 from __future__ import annotations
 
 import platform
-import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from mwip_cosim import __version__
-from mwip_cosim.reporting.files import atomic_write
+from mwip_cosim.files import atomic_write
 from mwip_cosim.scenario import CONTROLLER_OUTPUTS, CONTROLLERS, PAPER_STEP, PLANT_FMU, STATES
 
 #: Settings of the cross-check run.
@@ -168,7 +167,7 @@ def write_cross_check(fmus_dir: str | Path, out: str | Path, models: Sequence[st
             raise FileNotFoundError(f"{fmu} not found; build the FMUs first: mwip-cosim build --out {fmus_dir}")
         d = root / model
         d.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(fmu, d / fmu.name)
+        atomic_write(d / fmu.name, lambda f, fmu=fmu: f.write(fmu.read_bytes()), binary=True)
         t, inputs, outputs = reference_signals(model, n)
         _write_csv(d / f"{model}_in.csv", t, inputs, hold=True)
         _write_csv(d / f"{model}_ref.csv", t, outputs)

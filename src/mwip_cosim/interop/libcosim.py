@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mwip_cosim.extras import require_extra
+from mwip_cosim.extras import LIBCOSIM, require_extra
 from mwip_cosim.master import Connection, CosimError
 
 #: libcosim's time unit.
@@ -49,7 +49,7 @@ NANOSECONDS = 1_000_000_000
 
 
 def _libcosimpy():
-    require_extra(("libcosimpy",), "interop", "libcosim (mwip-cosim crosscheck)")
+    require_extra(LIBCOSIM, "interop", "libcosim (libcosimpy)")
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level

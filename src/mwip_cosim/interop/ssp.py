@@ -40,8 +40,8 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from mwip_cosim.master import Connection, CosimError
-from mwip_cosim.reporting.files import atomic_write
+from mwip_cosim.files import atomic_write
+from mwip_cosim.master import Connection, CosimError, parse_bool
 from mwip_cosim.scenario import (
     CLOSED_LOOP,
     INPUT_STARTS,
@@ -143,11 +143,7 @@ def _typed(value: object, kind: str, name: str) -> object:
                 raise ValueError("not finite")
             return number
         if kind == "Boolean":
-            if isinstance(value, str):
-                if value.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError("not a Boolean")
-                return value.lower() in ("true", "1")
-            return bool(value)
+            return parse_bool(value)
         if kind == "Integer":
             return int(value)
     except (TypeError, ValueError) as exc:

@@ -40,7 +40,7 @@ Modules
 
 from mwip_cosim.master.algorithms import ALGORITHMS
 from mwip_cosim.master.errors import CosimError, LogRecord
-from mwip_cosim.master.instance import Instance
+from mwip_cosim.master.instance import Instance, parse_bool
 from mwip_cosim.master.recorder import CosimResult, write_csv
 from mwip_cosim.master.simulation import simulate
 from mwip_cosim.master.system import Connection, Link, System
@@ -55,5 +55,6 @@ __all__ = [
     "LogRecord",
     "System",
     "simulate",
+    "parse_bool",
     "write_csv",
 ]

@@ -95,7 +95,7 @@ class Gather:
         int
             The status of fmi2SetReal.
         """
-        self.buffer[:] = self.reals[(row - self.base) // self.stride, self.columns]
+        np.take(self.reals[(row - self.base) // self.stride], self.columns, out=self.buffer)  # no temporary
         return self.set_real(component, value_references, count, self.address)
 
 

@@ -222,7 +222,7 @@ class Instance:
             elif var.type in ("Integer", "Enumeration"):
                 self.fmu.setInteger([var.valueReference], [int(value)])
             elif var.type == "Boolean":
-                self.fmu.setBoolean([var.valueReference], [_to_bool(value)])
+                self.fmu.setBoolean([var.valueReference], [parse_bool(value)])
             else:
                 self.fmu.setString([var.valueReference], [str(value)])
         except ValueError as exc:
@@ -281,7 +281,26 @@ def _value_references(variables: list) -> ctypes.Array:
     return (ctypes.c_uint * len(variables))(*[v.valueReference for v in variables])
 
 
-def _to_bool(value: object) -> bool:
+def parse_bool(value: object) -> bool:
+    """A Boolean from a value given on a command line or in a file: ``1/0, true/false, yes/no, on/off``.
+
+    The one reading of Boolean values of the project (``--set``, SSP parameter values).
+
+    Parameters
+    ----------
+    value : object
+        A string (case-insensitive) or anything ``bool()`` takes.
+
+    Returns
+    -------
+    bool
+        The value.
+
+    Raises
+    ------
+    ValueError
+        For a string that is none of those words.
+    """
     if isinstance(value, str):
         if value.lower() in ("1", "true", "yes", "on"):
             return True

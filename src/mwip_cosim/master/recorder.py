@@ -9,9 +9,9 @@ from typing import IO
 
 import numpy as np
 
+from mwip_cosim.files import atomic_write
 from mwip_cosim.master.errors import LogRecord
 from mwip_cosim.master.instance import Instance
-from mwip_cosim.reporting.files import atomic_write
 
 
 @dataclass

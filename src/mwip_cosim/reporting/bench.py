@@ -9,8 +9,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from mwip_cosim.reporting.files import atomic_write_json, atomic_write_text
-from mwip_cosim.reporting.plots import _pyplot, save_figure
+from mwip_cosim.files import atomic_savefig, atomic_write_json, atomic_write_text
+from mwip_cosim.reporting.plots import pyplot
 from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME
 from mwip_cosim.studies.bench import C_HOST_CALLS, RUNTIMES, measure_bench
 
@@ -38,7 +38,7 @@ def bench_markdown(report: dict) -> str:
     ----------
     report : dict
         :meth:`~mwip_cosim.studies.bench.BenchReport.to_json` (a value of
-        :func:`~mwip_cosim.studies.bench.run_bench`, or ``bench.json`` read back).
+        :func:`run_bench`, or ``bench.json`` read back).
 
     Returns
     -------
@@ -164,7 +164,7 @@ def _c_host_markdown(report: dict) -> list[str]:
 
 def _plot(report: dict, path: Path) -> None:
     """``bench.png``: the per-step cost of every master, and the linear scaling against pairs and horizon."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
     names = list(report["results"])
     costs = [report["results"][k]["us_per_step"] for k in names]
@@ -181,7 +181,7 @@ def _plot(report: dict, path: Path) -> None:
     ax_s.set(xlabel=f"pairs, or horizon in units of {unit:g} s", ylabel="wall [s]", title="Linear scaling")
     ax_s.grid(alpha=0.3)
     ax_s.legend()
-    save_figure(fig, path, 110)
+    atomic_savefig(fig, path, 110)
 
 
 def run_bench(

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mwip_cosim.files import atomic_write_json, atomic_write_text
 from mwip_cosim.interop.crosscheck import TOLERANCES, CrosscheckReport
-from mwip_cosim.reporting.files import atomic_write_json, atomic_write_text
 from mwip_cosim.reporting.plots import plot_crosscheck
 
 

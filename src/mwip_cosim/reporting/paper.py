@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from mwip_cosim.build import ensure_fmus
+from mwip_cosim.files import atomic_write_json, atomic_write_text
 from mwip_cosim.master import CosimError, CosimResult, write_csv
-from mwip_cosim.reporting.files import atomic_write_json, atomic_write_text
 from mwip_cosim.reporting.plots import plot_closed_loop, plot_comparison, plot_late_error, plot_study
 from mwip_cosim.reporting.progress import progress as progress_bar
-from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME
+from mwip_cosim.scenario import PAPER, PAPER_STEP, PAPER_STOP_TIME
 from mwip_cosim.studies.paper import (
     CONTROLLERS,
     DEFAULT_FMUS,
@@ -82,13 +82,13 @@ def write_scenario(result: PaperResult, out: str | Path) -> None:
     plot_late_error(
         t, cols["tsmc"]["theta_b"], t, cols["tsmc-ndo"]["theta_b"], out / "fig6_tracking_error.png",
         label=LABELS["tsmc"], ref_label=LABELS["tsmc-ndo"],
-        title=r"Fig. 6: $\theta_b$ tracking error, TSMC against TSMC-NDO, 5-30 s",
+        title=rf"Fig. 6: $\theta_b$ tracking error, TSMC against TSMC-NDO, 5-{result.stop_time:g} s",
     )  # fmt: skip
     ours = f"co-simulation, h = {step * 1e3:g} ms"
     plot_closed_loop(
         {ours: (t, cols["tsmc-ndo"]), "continuous-time reference": (t, result.reference)},
         out / "closed_loop.png",
-        title="TSMC-NDO, paper scenario: θb(0) = −10°, τex = 100 sin(2t + π/2) N·m",
+        title=f"TSMC-NDO, paper scenario: {_initial_and_disturbance()}",
     )
     plot_late_error(t, cols["tsmc-ndo"]["theta_b"], t, result.reference["theta_b"], out / "theta_b_late.png")
     atomic_write_json(out / "metrics.json", result.metrics)
@@ -180,13 +180,19 @@ def metrics_markdown(metrics: dict) -> str:
     return "\n".join(rows) + "\n"
 
 
+def _initial_and_disturbance() -> str:
+    """The scenario's start and disturbance as the reports state them (the paper's: the FMUs' defaults)."""
+    theta_b0 = f"{PAPER.theta_b0_deg:g}".replace("-", "−")  # a typeset minus, as in the paper
+    return f"θb(0) = {theta_b0}°, τex = {PAPER.disturbance_text(unicode=True)}"
+
+
 def _summary_markdown(summary: dict) -> str:
     """``summary.md``: TSMC-NDO against its continuous-time reference, and the metrics of every controller."""
     m, scenario = summary["metrics"], summary["scenario"]
     step, stop_time = scenario["step"], scenario["stop_time"]
     return (
         "# Paper scenario (plant FMU + controller FMUs)\n\n"
-        f"θb(0) = −10°, τex = 100 sin(2t + π/2) N·m, 0–{stop_time:g} s, h = {step * 1e3:g} ms, Gauss-Seidel.\n\n"
+        f"{_initial_and_disturbance()}, 0–{stop_time:g} s, h = {step * 1e3:g} ms, Gauss-Seidel.\n\n"
         "TSMC-NDO against its continuous-time reference:\n\n"
         "| measure | co-simulation | continuous-time reference |\n|---|---|---|\n"
         f"| max abs θb over t ≥ 5 s [rad] | {m['late_max_abs_theta_b']:.3e} "
@@ -205,13 +211,14 @@ def _yes(flag: bool) -> str:
 
 def _paper_readme(summary: dict) -> str:
     """``README.md`` of the report: each figure beside what the paper says, then the two studies."""
-    c, found, step = summary["controllers"], summary["findings"], summary["scenario"]["step"]
+    c, found = summary["controllers"], summary["findings"]
+    step, stop_time = summary["scenario"]["step"], summary["scenario"]["stop_time"]
     late = found["late_max_abs_theta_b"]
     u0 = f"{c['lqr'].get('u0', float('nan')):.1f}"
     lines = [
         "# The paper's simulation study, reproduced through the FMUs",
         "",
-        f"Scenario of Section 4: θb(0) = −10°, τex = 100 sin(2t + π/2) N·m, 0–30 s, h = {step * 1e3:g} ms, "
+        f"Scenario of Section 4: {_initial_and_disturbance()}, 0–{stop_time:g} s, h = {step * 1e3:g} ms, "
         "plant FMU with each controller FMU. Trajectories: `lqr.csv`, `tsmc.csv`, `tsmc-ndo.csv`; "
         "continuous-time references `reference.csv` (TSMC-NDO) and `reference_tsmc.csv`. Metrics: `metrics.md`.",
         "",
@@ -221,9 +228,10 @@ def _paper_readme(summary: dict) -> str:
         f"{late['lqr']:.3g} rad, TSMC {late['tsmc']:.3g} rad, TSMC-NDO {late['tsmc-ndo']:.3g} rad | "
         f"{_yes(found['fig2_agrees'])} |",
         "| `fig3_omega_b.png` (Fig. 3) | the body rate settles for TSMC and TSMC-NDO | see figure | by inspection |",
-        f"| `fig4_omega_w.png` (Fig. 4) | θ̇w converges (Theorem 3) | θ̇w at 30 s: LQR {c['lqr']['omega_w_end']:.3g}, "
+        f"| `fig4_omega_w.png` (Fig. 4) | θ̇w converges (Theorem 3) | θ̇w at {stop_time:g} s: "
+        f"LQR {c['lqr']['omega_w_end']:.3g}, "
         f"TSMC {c['tsmc']['omega_w_end']:.3g}, TSMC-NDO {c['tsmc-ndo']['omega_w_end']:.3g} rad/s: still decaying "
-        "(time constant Q/Dw ≈ 12 s) | partly: not converged at 30 s |",
+        f"(time constant Q/Dw ≈ 12 s) | partly: not converged at {stop_time:g} s |",
         f"| `fig5_u.png` (Fig. 5) | LQR starts at about −168 N·m | u(0) = LQR "
         f"{u0} N·m; max abs u: LQR {c['lqr']['max_abs_u']:.0f}, TSMC {c['tsmc']['max_abs_u']:.0f}, "
         f"TSMC-NDO {c['tsmc-ndo']['max_abs_u']:.0f} N·m | yes for u(0) |",

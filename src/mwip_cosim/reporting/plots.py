@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
-from mwip_cosim.reporting.files import atomic_write
+from mwip_cosim.files import atomic_savefig
 
 #: The four quantities of Figs. 2-5 of the paper: column suffix, label, unit.
 PAPER_QUANTITIES = (
@@ -18,35 +19,20 @@ PAPER_QUANTITIES = (
 )
 
 
-def _pyplot():
+def pyplot() -> ModuleType:
+    """``matplotlib.pyplot`` on the Agg backend: figures are written to files, never shown.
+
+    Returns
+    -------
+    module
+        ``matplotlib.pyplot``, imported here so that a run that draws nothing does not load it.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def save_figure(fig: object, path: str | Path, dpi: int) -> Path:
-    """Write a figure as PNG atomically (a reader never sees half an image), then close it.
-
-    Parameters
-    ----------
-    fig : matplotlib.figure.Figure
-        The figure.
-    path : str or pathlib.Path
-        PNG file; its directory is created if needed.
-    dpi : int
-        Resolution.
-
-    Returns
-    -------
-    pathlib.Path
-        The file written.
-    """
-    path = atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi), binary=True)
-    _pyplot().close(fig)
-    return path
 
 
 def plot_closed_loop(
@@ -70,7 +56,7 @@ def plot_closed_loop(
     pathlib.Path
         The file written.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True, constrained_layout=True)
     styles = ["-", "--", ":", "-."]
     for (label, (t, columns)), style in zip(curves.items(), styles * 4):
@@ -84,7 +70,7 @@ def plot_closed_loop(
     axes[0, 0].legend(loc="best", fontsize=8)
     if title:
         fig.suptitle(title)
-    return save_figure(fig, path, 120)
+    return atomic_savefig(fig, path, 120)
 
 
 def plot_late_error(
@@ -122,7 +108,7 @@ def plot_late_error(
     pathlib.Path
         The file written.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(10, 4), constrained_layout=True)
     m, mr = t >= t_from, t_ref >= t_from
     ax.plot(t[m], theta_b[m], lw=1.0, label=label)
@@ -133,7 +119,7 @@ def plot_late_error(
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title or rf"Late precision: $\theta_b$ after {t_from:g} s (axis of Fig. 6 of the paper)")
-    return save_figure(fig, path, 120)
+    return atomic_savefig(fig, path, 120)
 
 
 def plot_comparison(
@@ -164,14 +150,14 @@ def plot_comparison(
     pathlib.Path
         The file written.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(9, 4), constrained_layout=True)
     for (name, (t, columns)), style in zip(runs.items(), ["-", "--", "-", ":"]):
         ax.plot(t, columns[key], style, lw=1.1, label=name)
     ax.set(xlabel="time [s]", ylabel=f"{label} [{unit}]", title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    return save_figure(fig, path, 110)
+    return atomic_savefig(fig, path, 110)
 
 
 def plot_study(
@@ -200,7 +186,7 @@ def plot_study(
     pathlib.Path
         The file written.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.5), constrained_layout=True)
     for label, (x, y) in curves.items():
         ax.loglog(x, y, "o-", label=label)
@@ -210,7 +196,7 @@ def plot_study(
     ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    return save_figure(fig, path, 110)
+    return atomic_savefig(fig, path, 110)
 
 
 def plot_crosscheck(runs: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str | Path) -> Path:
@@ -228,7 +214,7 @@ def plot_crosscheck(runs: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str
     pathlib.Path
         The file written.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, ax_d) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, constrained_layout=True)
     (_, ref), *_ = runs.values()
     for i, ((name, (t, theta_b)), style) in enumerate(zip(runs.items(), ["-", "--", "-.", ":"])):
@@ -240,4 +226,4 @@ def plot_crosscheck(runs: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str
     for a in (ax, ax_d):
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
-    return save_figure(fig, path, 110)
+    return atomic_savefig(fig, path, 110)

@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mwip_cosim.reporting.files import atomic_write_text
-from mwip_cosim.reporting.plots import _pyplot, save_figure
+from mwip_cosim.files import atomic_savefig, atomic_write_text
+from mwip_cosim.reporting.plots import pyplot
 from mwip_cosim.scenario.box import DEFAULT_BOX
 from mwip_cosim.studies.sweep import SweepSummary, summarize
 
@@ -25,7 +25,7 @@ PLANES = (("mb", "theta_b0"), ("tau_ex_amplitude", "tau_ex_omega"), ("l", "Ib"),
 
 def _plot_success_region(summary: SweepSummary, frame: pd.DataFrame, path: Path) -> None:
     """Balanced and fallen samples over pairs of parameters, one row of panels per controller."""
-    plt, box = _pyplot(), summary.box
+    plt, box = pyplot(), summary.box
     pairs = [(a, b) for a, b in PLANES if a in box and b in box]
     controllers = list(summary.controllers)
     fig, axes = plt.subplots(
@@ -44,12 +44,12 @@ def _plot_success_region(summary: SweepSummary, frame: pd.DataFrame, path: Path)
             ax.scatter(sub[a][~ok], sub[b][~ok], s=18, c="C3", marker="x", label="fell or failed")
             ax.set(xlabel=f"{a} [{box[a][3]}]", ylabel=f"{b} [{box[b][3]}]", title=c)
             ax.legend(fontsize=7)
-    save_figure(fig, path, 100)
+    atomic_savefig(fig, path, 100)
 
 
 def _plot_precision_histogram(summary: SweepSummary, frame: pd.DataFrame, path: Path) -> None:
     """Histograms of the late error of the balanced runs, per controller (log scale)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
     for c in summary.controllers:
         late = frame[(frame["controller"] == c) & frame["success"].astype(bool)]["late_max_abs_theta_b"].dropna()
@@ -60,7 +60,7 @@ def _plot_precision_histogram(summary: SweepSummary, frame: pd.DataFrame, path: 
         ax.legend()
     else:
         ax.text(0.5, 0.5, "no balanced run reached t = 5 s", ha="center", transform=ax.transAxes)
-    save_figure(fig, path, 100)
+    atomic_savefig(fig, path, 100)
 
 
 def _markdown(summary: SweepSummary) -> str:

@@ -8,16 +8,27 @@ bundle and so cannot import from here); this module names them for everything ou
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
-from mwip.core.params import NOMINAL, PAPER_DISTURBANCE, PAPER_INITIAL_STATE, TRUE, MwipParams
+from mwip.core.params import (
+    NOMINAL,
+    PAPER_DISTURBANCE,
+    PAPER_INITIAL_STATE,
+    PAPER_STEP,
+    PAPER_STOP_TIME,
+    STATE,
+    TRUE,
+    MwipParams,
+)
 from mwip_cosim.master import Connection, CosimError, CosimResult, simulate
 
 #: The plant's state ``x = (theta_w, omega_w, theta_b, omega_b)`` of eq. (4), in this order: the
 #: plant's outputs and every controller's inputs.
-STATES: tuple[str, ...] = ("theta_w", "omega_w", "theta_b", "omega_b")
+STATES: tuple[str, ...] = STATE
 
 #: The plant's inputs: the control torque ``u`` and an external torque added to ``tau_ex`` of eq. (31).
 PLANT_INPUTS: tuple[str, ...] = ("u", "tau_ext")
@@ -84,18 +95,40 @@ class Scenario:
     plant: MwipParams
     nominal: MwipParams
 
+    @property
+    def theta_b0_deg(self) -> float:
+        """``theta_b(0)`` in degrees (rounded to 12 digits: -10.0 for the paper, not -9.999999999999998)."""
+        return round(math.degrees(self.initial_state[2]), 12)
+
+    def disturbance_text(self, unicode: bool = False) -> str:
+        """``tau_ex`` of eq. (31) as text: ``"100 sin(2 t + pi/2) N.m"`` (``unicode``: ``"100 sin(2t + π/2) N·m"``).
+
+        Parameters
+        ----------
+        unicode : bool, optional
+            Typeset for reports (π, N·m) rather than for plain data files.
+
+        Returns
+        -------
+        str
+            The disturbance, with its phase as a fraction of pi where it is one.
+        """
+        amplitude, omega, phase = self.disturbance
+        ratio = Fraction(phase / math.pi).limit_denominator(12)
+        pi = "π" if unicode else "pi"
+        if math.isclose(float(ratio) * math.pi, phase, rel_tol=1e-12, abs_tol=1e-15):
+            num, den = ratio.numerator, ratio.denominator
+            phase_text = f"{'' if abs(num) == 1 else abs(num)}{pi}" + ("" if den == 1 else f"/{den}")
+        else:
+            phase_text = f"{abs(phase):g}"
+        sign = "+" if phase >= 0 else "−" if unicode else "-"
+        t = "t" if unicode else " t"
+        unit = "N·m" if unicode else "N.m"
+        return f"{amplitude:g} sin({omega:g}{t} {sign} {phase_text}) {unit}"
+
 
 #: Section 4 of the paper: 0-30 s, h = 1 ms, theta_b(0) = -10 deg, tau_ex of eq. (31), Table 2.
-PAPER = Scenario(
-    stop_time=30.0,
-    step=1e-3,
-    initial_state=PAPER_INITIAL_STATE,
-    disturbance=PAPER_DISTURBANCE,
-    plant=TRUE,
-    nominal=NOMINAL,
-)
-PAPER_STOP_TIME = PAPER.stop_time
-PAPER_STEP = PAPER.step
+PAPER = Scenario(PAPER_STOP_TIME, PAPER_STEP, PAPER_INITIAL_STATE, PAPER_DISTURBANCE, plant=TRUE, nominal=NOMINAL)
 
 
 def closed_loop_fmus(fmus_dir: str | Path, controller: str = "tsmc-ndo") -> dict[str, Path]:

@@ -41,6 +41,7 @@ from pathlib import Path
 # (without the builder's binaries) on sys.path, and the first import wins (the builds here need it).
 import pythonfmu  # noqa: F401, E402
 
+from mwip_cosim.extras import LIBCOSIM, require_extra
 from mwip_cosim.master import Connection, Instance, simulate
 from mwip_cosim.scenario import (
     CLOSED_LOOP,
@@ -585,6 +586,7 @@ def measure_bench(
     BenchReport
         The measurements.
     """
+    require_extra(LIBCOSIM, "interop", "mwip-cosim bench (it measures libcosim)")  # before any measurement
     from mwip_cosim.interop.libcosim import simulate_libcosim
     from mwip_cosim.interop.ssp import export_ssp, simulate_ssp_fmpy
     from mwip_cosim.reference.inprocess import simulate_inprocess

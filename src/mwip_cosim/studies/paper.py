@@ -20,7 +20,7 @@ from mwip.core import TSMC_GAINS
 from mwip_cosim import __version__
 from mwip_cosim.master import CosimError, CosimResult
 from mwip_cosim.reference.continuous import simulate_reference
-from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME, STATES, simulate_closed_loop
+from mwip_cosim.scenario import PAPER, PAPER_STEP, PAPER_STOP_TIME, STATES, simulate_closed_loop
 from mwip_cosim.scenario.metrics import late_max_abs, trajectory_metrics
 
 DEFAULT_OUT = Path("reports") / "paper"
@@ -235,8 +235,8 @@ class PaperResult:
         theta_b = self.runs["tsmc-ndo"]["plant.theta_b"]
         summary = {
             "scenario": {
-                "theta_b0_deg": -10.0,
-                "tau_ex": "100 sin(2 t + pi/2) N.m",
+                "theta_b0_deg": PAPER.theta_b0_deg,
+                "tau_ex": PAPER.disturbance_text(),
                 "stop_time": self.stop_time,
                 "step": self.step,
                 "algorithm": "gauss-seidel",

@@ -22,9 +22,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mwip.core import NOMINAL, PAPER_DISTURBANCE, TRUE
-from mwip_cosim.extras import require_extra
+from mwip_cosim.extras import SWEEP, require_extra
+from mwip_cosim.files import atomic_write, atomic_write_json
 from mwip_cosim.master import CosimError
-from mwip_cosim.reporting.files import atomic_write, atomic_write_json
 from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME
 from mwip_cosim.scenario.box import DEFAULT_BOX, draw_samples
 
@@ -179,7 +179,7 @@ def sweep(
     pathlib.Path
         The Parquet table.
     """
-    require_extra(("pandas", "pyarrow", "distributed"), "sweep", "mwip-cosim sweep")
+    require_extra(SWEEP, "sweep", "mwip-cosim sweep")
     import pandas as pd
     from distributed import Client, LocalCluster, as_completed
 

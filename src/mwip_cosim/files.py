@@ -1,4 +1,8 @@
-"""Atomic file writes: a reader never sees a truncated file."""
+"""Atomic file writes: a reader never sees a truncated file.
+
+The one writer of every result file of the project (CSV, JSON, Markdown, figures, SSP packages, FMUs);
+a leaf of the package that imports nothing of the project, so that every layer may use it.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,10 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def atomic_write(path: str | Path, write: Callable[[IO], object], binary: bool = False) -> Path:
@@ -82,3 +89,28 @@ def atomic_write_json(path: str | Path, data: object, newline: bool = False) -> 
         The written file.
     """
     return atomic_write_text(path, json.dumps(data, indent=2) + ("\n" if newline else ""))
+
+
+def atomic_savefig(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
+    """Save a matplotlib figure as PNG to ``path`` atomically, then close it.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    path : str or pathlib.Path
+        Destination; its directory is created if needed.
+    dpi : int, optional
+        Resolution.
+
+    Returns
+    -------
+    pathlib.Path
+        The written file.
+    """
+    import matplotlib.pyplot as plt
+
+    try:
+        return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi), binary=True)
+    finally:
+        plt.close(fig)
