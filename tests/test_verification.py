@@ -42,9 +42,26 @@ def test_summary_has_every_claim_with_its_fields(summary):
     assert set(on_disk) >= {"claims", "profile", "seed", "versions"}
     assert [c["id"] for c in on_disk["claims"]] == list(CLAIM_IDS)
     for c in on_disk["claims"]:
-        assert set(c) == {"id", "statement", "equation", "verdict", "domain", "examples", "evidence", "counterexample"}
-        assert c["verdict"] in ("holds", "fails", "holds-on-domain")
+        assert set(c) == {
+            "id",
+            "statement",
+            "equation",
+            "verdict",
+            "domain",
+            "examples",
+            "evidence",
+            "counterexample",
+            "premises",
+            "reason",
+            "reproduce",
+        }
+        assert c["verdict"] in ("holds", "holds-on-domain", "fails", "inconclusive")
         assert c["evidence"], c["id"]
+        assert c["reproduce"].startswith("mwip-cosim verify --profile ")
+        assert f"--seed {on_disk['seed']}" in c["reproduce"]
+        # inconclusive exactly when a premise was not met, and then with the reason
+        unmet = [p["name"] for p in c["premises"] if not p["met"]]
+        assert (c["verdict"] == "inconclusive") == bool(unmet) and all(name in c["reason"] for name in unmet), c["id"]
         if c["verdict"] == "fails":
             assert c["counterexample"] is not None, c["id"]
     a1 = next(c for c in on_disk["claims"] if c["id"] == "assumption1_paper_scenario")
@@ -57,6 +74,8 @@ def test_summary_has_every_claim_with_its_fields(summary):
     assert suite.get("tests") == str(len(CLAIM_IDS))
     fails = [c["id"] for c in on_disk["claims"] if c["verdict"] == "fails"]
     assert sorted(tc.get("name") for tc in suite if tc.find("failure") is not None) == sorted(fails)
+    inconclusive = [c["id"] for c in on_disk["claims"] if c["verdict"] == "inconclusive"]
+    assert sorted(tc.get("name") for tc in suite if tc.find("skipped") is not None) == sorted(inconclusive)
 
 
 @pytest.mark.integration
@@ -207,3 +226,57 @@ def test_planted_law_with_a_hidden_nonpositive_gamma_is_caught(inner_gamma):
 
     claim = claim_lyapunov_decrease(BOX, QUICK, 1, law=law)
     assert claim.verdict == "fails" and claim.counterexample is not None
+
+
+def test_a_verdict_given_while_a_premise_failed_becomes_inconclusive():
+    """The Claim type itself refuses a finding that rests on an unmet premise."""
+    from verification.claims import HOLDS, INCONCLUSIVE, Claim, Premise
+
+    premises = [Premise("the loop stays balanced", False, "fell at t = 3.2 s"), Premise("horizon long enough", True)]
+    claim = Claim("x", "s", "eq. (1)", HOLDS, "d", 1, {"m": 1.0}, premises=premises)
+    assert claim.verdict == INCONCLUSIVE
+    assert claim.reason == "premise not met: the loop stays balanced (fell at t = 3.2 s)"
+    assert claim.evidence["verdict_if_premises_held"] == HOLDS
+    assert Claim("y", "s", "eq. (1)", HOLDS, "d", 1, premises=premises[1:]).verdict == HOLDS
+    with pytest.raises(ValueError, match="needs its reason"):
+        Claim("z", "s", "eq. (1)", INCONCLUSIVE, "d", 1)
+
+
+@pytest.fixture(scope="module")
+def reaching():
+    from verification.simulation import reaching_cases
+
+    return reaching_cases()
+
+
+def test_reaching_time_envelope_of_eq29_is_a_check_that_can_break(reaching):
+    """Along the runs where Assumption 1 fails, |S| leaves eq. (29)'s envelope: the check sees it."""
+    from verification.simulation import claim_reaching_time
+
+    assert claim_reaching_time(reaching).verdict == "holds"
+    outside = [c for c in reaching if not c["assumption1_held"]]
+    assert outside and max(c["max_abs_S_above_path_envelope"] for c in outside) > 1e-3
+    # Planted: count every run as if Assumption 1 held along it: the claim must fail.
+    lying = [{**c, "assumption1_held": True} for c in reaching]
+    claim = claim_reaching_time(lying)
+    assert claim.verdict == "fails" and claim.counterexample["max_abs_S_above_path_envelope"] > 1e-3
+    # Every run lasts longer than its bound, and the bound is long (the old 40 s could never exceed it).
+    assert all(c["horizon"] >= c["bound"] > 40.0 for c in reaching)
+
+
+def test_reaching_time_without_a_run_that_meets_its_premises_is_inconclusive(reaching):
+    from verification.simulation import claim_reaching_time
+
+    claim = claim_reaching_time([{**c, "assumption1_held": False} for c in reaching])
+    assert claim.verdict == "inconclusive" and "keeps Assumption 1" in claim.reason
+
+
+def test_internal_dynamics_of_a_loop_that_fell_is_inconclusive():
+    """The check used to read 0 <= 0 as holds when the robot fell; its premise now says it fell."""
+    from verification.simulation import claim_internal_dynamics, inprocess_run
+
+    calm = inprocess_run(60.0, disturbance=(0.0, 2.0, 0.0))
+    assert claim_internal_dynamics(calm, calm).premises[0].met
+    fallen = dataclasses.replace(calm, signals={**calm.signals, "theta_b": calm.signals["theta_b"] + 2.0})
+    claim = claim_internal_dynamics(fallen, calm)
+    assert claim.verdict == "inconclusive" and "stay balanced" in claim.reason

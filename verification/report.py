@@ -162,6 +162,19 @@ def markdown(summary: dict, figures: list[str]) -> str:
             "",
             f"*Domain:* {c['domain']}",
             "",
+        ]
+        if c["reason"]:
+            lines += [f"*Why inconclusive:* {c['reason']}", ""]
+        if c["premises"]:
+            lines += ["*Premises:*", ""]
+            lines += [
+                f"- {'met' if p['met'] else '**not met**'}: {p['name']}" + (f" ({p['detail']})" if p["detail"] else "")
+                for p in c["premises"]
+            ]
+            lines.append("")
+        if c["reproduce"]:
+            lines += [f"*Reproduce:* `{c['reproduce']}`", ""]
+        lines += [
             "*Evidence:*",
             "",
             "```json",
@@ -195,7 +208,7 @@ def html_report(summary: dict, figures: list[str]) -> str:
     str
         The page.
     """
-    color = {"holds": "#1a7f37", "fails": "#cf222e", "holds-on-domain": "#9a6700"}
+    color = {"holds": "#1a7f37", "fails": "#cf222e", "holds-on-domain": "#9a6700", "inconclusive": "#57606a"}
     rows = "".join(
         f"<tr><td><code>{html.escape(c['id'])}</code></td>"
         f"<td style='color:{color[c['verdict']]};font-weight:bold'>{c['verdict']}</td>"
@@ -206,7 +219,21 @@ def html_report(summary: dict, figures: list[str]) -> str:
         f"<h2 id='{c['id']}'><code>{c['id']}</code>: {c['verdict']}</h2>"
         f"<p><em>Claim ({html.escape(c['equation'])}):</em> {html.escape(c['statement'])}</p>"
         f"<p><em>Domain:</em> {html.escape(c['domain'])}</p>"
-        f"<details><summary>evidence</summary><pre>"
+        + (f"<p><em>Why inconclusive:</em> {html.escape(c['reason'])}</p>" if c["reason"] else "")
+        + (
+            "<ul>"
+            + "".join(
+                f"<li>{'met' if p['met'] else '<strong>not met</strong>'}: {html.escape(p['name'])}"
+                + (f" ({html.escape(p['detail'])})" if p["detail"] else "")
+                + "</li>"
+                for p in c["premises"]
+            )
+            + "</ul>"
+            if c["premises"]
+            else ""
+        )
+        + (f"<p><em>Reproduce:</em> <code>{html.escape(c['reproduce'])}</code></p>" if c["reproduce"] else "")
+        + f"<details><summary>evidence</summary><pre>"
         f"{html.escape(json.dumps(_clean(c['evidence']), indent=1, default=_json_default))}</pre></details>"
         + (
             f"<p><em>Counterexample:</em></p><pre>"
@@ -229,7 +256,7 @@ def html_report(summary: dict, figures: list[str]) -> str:
 
 
 def junit(summary: dict) -> str:
-    """JUnit XML: one test case per claim; a claim that fails is a ``<failure>`` (a finding).
+    """JUnit XML: one test case per claim; ``fails`` is a ``<failure>`` (a finding), ``inconclusive`` is ``<skipped>``.
 
     Parameters
     ----------
@@ -243,11 +270,13 @@ def junit(summary: dict) -> str:
     """
     claims = summary["claims"]
     failures = sum(c["verdict"] == "fails" for c in claims)
+    skipped = sum(c["verdict"] == "inconclusive" for c in claims)
     suite = ET.Element(
         "testsuite",
         name="mwip-cosim.verification",
         tests=str(len(claims)),
         failures=str(failures),
+        skipped=str(skipped),
         errors="0",
         time=f"{sum(summary['wall_time_s'].values()):.3f}",
     )
@@ -259,6 +288,8 @@ def junit(summary: dict) -> str:
         if c["verdict"] == "fails":
             failure = ET.SubElement(case, "failure", message=f"finding: {c['statement']}", type="ClaimFails")
             failure.text = json.dumps(_clean(c["counterexample"]), default=_json_default)
+        elif c["verdict"] == "inconclusive":
+            ET.SubElement(case, "skipped", message=f"inconclusive: {c['reason']}")
     return ET.tostring(suite, encoding="unicode", xml_declaration=True)
 
 

@@ -27,12 +27,14 @@ from .simulation import (
     reaching_cases,
     sgn_surface_evidence,
 )
+from .symbolic import claim_surface_dynamics_eq29
 
 #: Every claim the suite gives a verdict on, in report order.
 CLAIM_IDS = (
     "A_positive",
     "Q_positive",
     "lyapunov_decrease",
+    "surface_dynamics_eq29",
     "observer_lmi",
     "observer_convergence",
     "reaching_time",
@@ -89,7 +91,7 @@ def verify(
     dict
         The summary written to ``summary.json``.
     """
-    from mwip_cosim.build import ensure_fmus
+    from mwip_cosim.build import ensure_fmus, source_tag
     from mwip_cosim.scenario import simulate_closed_loop
 
     from .report import as_json, write_reports
@@ -101,17 +103,21 @@ def verify(
     timing: dict[str, float] = {}
     figures: dict = {}
 
+    command = reproduce_command(prof.name, seed, box, user_X)
+
     def timed(name: str, fn: Callable[[], Claim]) -> Claim:
         say(f"checking {name} ...")
         start = time.perf_counter()
         claim = fn()
         timing[name] = time.perf_counter() - start
+        claim.reproduce = command
         claims.append(claim)
         return claim
 
     timed("A_positive", lambda: claim_a_positive(box, prof, seed))
     timed("Q_positive", lambda: claim_q_positive(box, prof, seed + 10))
     timed("lyapunov_decrease", lambda: claim_lyapunov_decrease(box, prof, seed + 20))
+    timed("surface_dynamics_eq29", claim_surface_dynamics_eq29)
     lmi_result: dict = {}
 
     def lmi() -> Claim:
@@ -146,7 +152,11 @@ def verify(
         columns = {name: result[name] for name in result.names}
         _, tilde = sampled_disturbance(result["time"], columns)
         cosim.update(t=result["time"], tilde=tilde, S=result["controller.S"])
-        return claim_assumption1_paper_scenario(result["time"], tilde)
+        claim = claim_assumption1_paper_scenario(result["time"], tilde)
+        # What the observer's ultimate bound (observer_convergence) predicted for this measurement.
+        observer = next(c for c in claims if c.id == "observer_convergence")
+        claim.evidence["observer_ultimate_bound"] = observer.evidence.get("ultimate_bound_and_assumption1")
+        return claim
 
     timed("assumption1_paper_scenario", assumption1)
     assert [c.id for c in claims] == list(CLAIM_IDS)
@@ -157,11 +167,42 @@ def verify(
         "seed": seed,
         "box": box.as_dict(),
         "versions": _versions(),
+        # The hash of the model sources the verdicts were computed from (the FMUs' tag when built from them):
+        # an FMU embeds these verdicts only when its own tag is this one.
+        "source_tag": source_tag(),
         "wall_time_s": {k: round(v, 3) for k, v in timing.items()},
     }
     summary = as_json(summary)
     write_reports(Path(out), summary, figures)
     return summary
+
+
+def reproduce_command(
+    profile: str, seed: int, box: UncertaintyBox, user_X: list[tuple[float, float, float, float]] | None = None
+) -> str:
+    """The ``mwip-cosim verify`` command that gives the same verdicts: profile, seed, box and extra gains.
+
+    Parameters
+    ----------
+    profile : str
+        The profile's name.
+    seed : int
+        The seed.
+    box : UncertaintyBox
+        The body-parameter box (stated only where it is not the default).
+    user_X : list of tuple of float, optional
+        The extra observer gains certified.
+
+    Returns
+    -------
+    str
+        The command line.
+    """
+    parts = ["mwip-cosim verify", f"--profile {profile}", f"--seed {seed}"]
+    if box != UncertaintyBox.default():
+        parts.append("--box " + ",".join(f"{k}={lo!r}:{hi!r}" for k, (lo, hi) in box.as_dict().items()))
+    parts += [f"--X {','.join(repr(float(x)) for x in X)}" for X in user_X or ()]
+    return " ".join(parts)
 
 
 def verdict_table(summary: dict) -> str:
@@ -183,4 +224,4 @@ def verdict_table(summary: dict) -> str:
     return "\n".join(f"{r[0]:<{widths[0]}}  {r[1]:<{widths[1]}}  {r[2]:>{widths[2]}}  {r[3]}" for r in rows)
 
 
-__all__ = ["CLAIM_IDS", "DEFAULT_OUT", "verdict_table", "verify"]
+__all__ = ["CLAIM_IDS", "DEFAULT_OUT", "reproduce_command", "verdict_table", "verify"]

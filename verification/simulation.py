@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from mwip.core import (
+    FALL_ANGLE,
     NOMINAL,
     PAPER_DISTURBANCE,
     PAPER_INITIAL_STATE,
@@ -25,6 +26,7 @@ from mwip.core import (
     TsmcNdoGains,
     accelerations,
     cubic_coefficients,
+    det_mass_matrix,
     external_torque,
     inertia,
     lumped_disturbance,
@@ -32,7 +34,7 @@ from mwip.core import (
 from mwip_cosim.reference.continuous import ClosedLoop
 from mwip_cosim.scenario import PAPER
 
-from .claims import FAILS, HOLDS, HOLDS_ON_DOMAIN, Claim
+from .claims import FAILS, HOLDS, Claim, Premise
 from .lmi import Certificate
 from .profiles import Profile
 
@@ -263,6 +265,18 @@ def claim_observer_convergence(
     measured_late = float(v[late].max()) if late.any() else float("nan")
     late_ok = measured_late <= ultimate * (1 + 1e-3) if late.any() else True
     holds = worst_ratio <= 1.0 + 1e-6 and comparison_ok and late_ok
+    # The ultimate bound on |tau_tilde| (Euclidean, from the P-norm) against Assumption 1's box: a bound above
+    # min(d1, d2) means the observer, at this gain and under this disturbance, cannot be expected to keep
+    # Assumption 1, which is what assumption1_paper_scenario measures.
+    ultimate_euclid = ultimate / math.sqrt(lam.min())
+    late_tilde = [float(np.abs(tilde[late, i]).max()) if late.any() else float("nan") for i in (0, 1)]
+    assumption1_link = {
+        "d": [gains.d1, gains.d2],
+        "ultimate_bound_euclidean": ultimate_euclid,
+        "predicts_assumption1_violated": ultimate_euclid > min(gains.d1, gains.d2),
+        "measured_late_max_abs_tau_tilde": late_tilde,
+        "measured_late_violates_assumption1": late_tilde[0] > gains.d1 or late_tilde[1] > gains.d2,
+    }
     return Claim(
         id="observer_convergence",
         statement="tau_tilde' = tau_d' - X M^-1 tau_tilde: for a constant tau_d the error decays at least at the "
@@ -285,7 +299,9 @@ def claim_observer_convergence(
             "paper_comparison_worst_excess": worst_excess,
             "paper_ultimate_bound_P_norm": ultimate,
             "paper_measured_late_P_norm": measured_late,
-            "paper_ultimate_bound_euclidean": ultimate / math.sqrt(lam.min()),
+            "paper_ultimate_bound_euclidean": ultimate_euclid,
+            "paper_measured_late_over_ultimate_bound": measured_late / ultimate if ultimate > 0 else None,
+            "ultimate_bound_and_assumption1": assumption1_link,
             "paper_measured_late_max_abs_tau_tilde": [
                 float(np.abs(tilde[late, 0]).max()) if late.any() else float("nan"),
                 float(np.abs(tilde[late, 1]).max()) if late.any() else float("nan"),
@@ -304,13 +320,19 @@ def _reaching_case(
     tau_d_hat0: tuple[float, float] | None,
     gains: TsmcNdoGains,
     target: float,
-    t_max: float,
+    t_min: float,
 ) -> dict:
     loop = ClosedLoop(plant, NOMINAL, gains, disturbance, coefficients)
     y0 = loop.initial(x0)
     if tau_d_hat0 is not None:
         y0 = loop.initial(x0, tau_d_hat0)
     S0 = loop.law(0.0, y0)[1]
+    k = inertia(NOMINAL)
+    A_max = k.m11 * k.m22  # A = det M of eq. (17) is largest at cos(theta_b) = 0
+    bound = A_max * max(abs(S0) - target, 0.0) / gains.gamma
+    # Long enough to exceed the bound: a case that has not reached the layer by then fails the claim. The
+    # run stops at the reaching event, so a long horizon costs nothing when the bound holds.
+    t_max = max(t_min, 1.1 * bound)
 
     def reached(t: float, y: np.ndarray) -> float:
         return abs(loop.law(t, y)[1]) - target if target > 0 else loop.law(t, y)[1]
@@ -321,18 +343,30 @@ def _reaching_case(
     y, events, _ = loop.integrate(y0, t, events=[reached])
     n = y.shape[0]
     run = with_disturbance(loop, t[:n], y)
-    k = inertia(NOMINAL)
-    A_max = k.m11 * k.m22  # A is largest at cos(theta_b) = 0
-    bound = A_max * (abs(S0) - target) / gains.gamma
     tilde = np.abs(np.column_stack([run.signals["tau_tilde1"], run.signals["tau_tilde2"]]))
+    # Eq. (29) outside the layer: S S' <= -gamma |S| / A, i.e. d|S|/dt <= -gamma / A(theta_b(t)). Integrated
+    # along the measured theta_b it bounds |S(t)| <= |S(0)| - gamma int_0^t A^-1 at every t before reaching:
+    # an envelope the run itself can break, unlike the global bound, which no 40 s run could exceed.
+    A = np.array([det_mass_matrix(k, math.cos(tb)) for tb in run.signals["theta_b"]])
+    decrease = np.concatenate([[0.0], np.cumsum(0.5 * (1 / A[1:] + 1 / A[:-1]) * np.diff(run.t))]) * gains.gamma
+    envelope = abs(S0) - decrease
+    outside = np.abs(run.signals["S"]) > target
+    path_excess = float(np.max(np.abs(run.signals["S"])[outside] - envelope[outside])) if outside.any() else 0.0
+    t_reach = float(events[0]) if events else None
     return {
         "case": name,
         "switching": "sgn" if gains.phi == 0 else f"sat, phi = {gains.phi:g}",
         "S0": float(S0),
         "target_abs_S": target,
+        "starts_outside_layer": bool(abs(S0) > target),
+        "horizon": float(t_max),
         "reached": bool(events),
-        "t_reach": float(events[0]) if events else None,
+        "t_reach": t_reach,
         "bound": float(bound),
+        "ratio_to_bound": t_reach / bound if t_reach is not None and bound > 0 else None,
+        # The share of the reduction |S(0)| - target that eq. (29) guarantees by t_r (< 1: faster than guaranteed).
+        "guaranteed_share_at_t_reach": float(decrease[-1] / (abs(S0) - target)) if abs(S0) > target else None,
+        "max_abs_S_above_path_envelope": path_excess,
         "assumption1_held": bool(tilde[:, 0].max() <= gains.d1 and tilde[:, 1].max() <= gains.d2),
         "sup_abs_tau_tilde": [float(tilde[:, 0].max()), float(tilde[:, 1].max())],
         "_S": run.signals["S"],
@@ -379,12 +413,18 @@ def reaching_cases(gains: TsmcNdoGains = TSMC_NDO_GAINS) -> list[dict]:
                 (40.0, 0.0),
             ),
         )
-        out += [_reaching_case(f"{switching}: {name}", *case, g, target, 40.0) for name, *case in cases]
+        out += [_reaching_case(f"{switching}: {name}", *case, g, target, t_min=40.0) for name, *case in cases]
     return out
 
 
 def claim_reaching_time(cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS) -> Claim:
-    """``t_r <= A_max (|S(0)| - phi) / gamma`` (from eq. 29) against the measured reaching times.
+    """Eq. (29)'s reaching bounds against the measured reaching times, on runs that start outside the layer.
+
+    Two bounds follow from ``S S' <= -gamma A^-1 |S|`` (eq. 29) while ``|S| > phi``: along the run, the
+    envelope ``|S(t)| <= |S(0)| - gamma int_0^t A(theta_b)^-1 dt``; and, with ``A <= A_max``,
+    ``t_r <= A_max (|S(0)| - phi) / gamma``. Each run lasts longer than its bound. A case counts where its
+    premises hold (it starts outside the layer and
+    Assumption 1 holds along it, as Theorem 2 assumes); the others are reported, not judged.
 
     Parameters
     ----------
@@ -399,22 +439,53 @@ def claim_reaching_time(cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS)
         The verdict.
     """
     records = [{k: v for k, v in c.items() if not k.startswith("_")} for c in cases]
-    bad = [c for c in records if not c["reached"] or c["t_reach"] > c["bound"]]
-    held = [c for c in records if c["assumption1_held"]]
+    counted = [c for c in records if c["starts_outside_layer"] and c["assumption1_held"]]
+    tol = 1e-6  # of |S|: the integration's tolerance, not slack in the bound
+
+    def broken(c: dict) -> bool:
+        return not c["reached"] or c["t_reach"] > c["bound"] or c["max_abs_S_above_path_envelope"] > tol
+
+    bad = [c for c in counted if broken(c)]
+    also = [c for c in records if c not in counted and broken(c)]  # outside the theorem's premises
+    ratios = [c["ratio_to_bound"] for c in counted if c["ratio_to_bound"] is not None]
+    shares = [c["guaranteed_share_at_t_reach"] for c in counted if c["guaranteed_share_at_t_reach"] is not None]
+
+    def spread(values: list[float]) -> dict | None:
+        return {"min": min(values), "median": float(np.median(values)), "max": max(values)} if values else None
+
     return Claim(
         id="reaching_time",
-        statement="From S(0) != 0 the surface is reached in finite time: t_r <= A_max (|S(0)| - phi) / gamma "
-        "(|S| = phi with sat), t_r <= A_max |S(0)| / gamma (S = 0 with sgn)",
+        statement="From |S(0)| > phi the surface's layer is reached in finite time, within eq. (29)'s bounds: "
+        "|S(t)| <= |S(0)| - gamma int A^-1 dt along the run, and t_r <= A_max (|S(0)| - phi) / gamma "
+        "(|S| = phi with sat; S = 0 with sgn)",
         equation="(29), Theorem 2",
         verdict=HOLDS if not bad else FAILS,
         domain=(
-            "the cases listed in evidence (v switched off, or the cubic from mismatched initial data); "
-            f"Assumption 1 held along {len(held)} of {len(records)} runs (where it did not, the bound is not "
-            "guaranteed by Theorem 2, and is met all the same)"
+            f"{len(counted)} of {len(records)} runs count (they start outside the layer and keep Assumption 1, as "
+            "Theorem 2 assumes): v switched off, or the cubic from mismatched initial data; each run lasts "
+            "longer than its bound" + (f"; {len(also)} run(s) outside the premises break a bound" if also else "")
         ),
-        examples=len(records),
-        evidence={"cases": records, "A_max": inertia(NOMINAL).m11 * inertia(NOMINAL).m22, "gamma": gains.gamma},
+        examples=len(counted),
+        evidence={
+            "cases": records,
+            "A_max": inertia(NOMINAL).m11 * inertia(NOMINAL).m22,
+            "gamma": gains.gamma,
+            "ratio_to_bound": spread(ratios),
+            "guaranteed_share_at_t_reach": spread(shares),
+        },
         counterexample=bad[0] if bad else None,
+        premises=[
+            Premise(
+                "some run starts outside the boundary layer and keeps Assumption 1",
+                bool(counted),
+                f"{len(counted)} of {len(records)} runs",
+            ),
+            Premise(
+                "every run lasts longer than its bound",
+                all(c["horizon"] >= c["bound"] for c in records),
+                f"longest bound {max(c['bound'] for c in records):.3g} s",
+            ),
+        ],
     )
 
 
@@ -482,11 +553,13 @@ def claim_finite_time_convergence(
     tracking = float(np.abs(e).max())
     exact_zero = late_theta <= 1e-9
     within = in_layer and tracking <= layer and late_theta <= layer
-    verdict = HOLDS if exact_zero else (HOLDS_ON_DOMAIN if within else FAILS)
+    # The property shown is the ultimate bound: it holds where the run stays in the layer within phi/c.
+    verdict = HOLDS if within or exact_zero else FAILS
     return Claim(
         id="finite_time_convergence",
-        statement="On the sliding surface S = 0, theta_b = v; v = 0 after Tf, so theta_b reaches 0 in finite time "
-        "(Theorem 2)",
+        statement="Shown: ultimate boundedness, |theta_b - v| <= phi/c and |theta_b| <= phi/c after Tf once |S| <= phi "
+        "is reached and kept (the sat(S/phi) of the paper's simulation). Theorem 2's finite-time convergence "
+        "(theta_b = v on S = 0, hence theta_b = 0 after Tf) needs sgn and Assumption 1: its evidence is below",
         equation="(23), (32), Theorem 2",
         verdict=verdict,
         domain=(
@@ -514,6 +587,13 @@ def claim_finite_time_convergence(
         counterexample=None
         if within or exact_zero
         else {"max_abs_theta_b_after_Tf": late_theta, "bound": layer, "max_abs_S": float(np.abs(s["S"]).max())},
+        premises=[
+            Premise(
+                "the boundary layer |S| <= phi is reached and kept along the run",
+                in_layer,
+                f"max |S| = {float(np.abs(s['S']).max()):.3g}, phi = {gains.phi:g}",
+            ),
+        ],
     )
 
 
@@ -589,7 +669,33 @@ def claim_internal_dynamics(paper: Run, calm: Run, plant: MwipParams = TRUE) -> 
             "min_Q": float(Q.min()),
             "decay_rate_Dw_over_max_Q": float(plant.Dw / Q.max()),
         }
+        results[name]["max_abs_theta_b"] = float(np.abs(run.signals["theta_b"]).max())
+        results[name]["max_abs_theta_b_last_10s"] = float(np.abs(run.signals["theta_b"][t >= t[-1] - 10.0]).max())
     calm_r, paper_r = results["tau_ex_zero"], results["paper"]
+    gains = TSMC_NDO_GAINS
+    layer = gains.phi / gains.c
+    # Theorem 3 speaks of a loop that balances: theta_b, theta_b' -> 0 (here: within the boundary layer's
+    # phi/c). A run that fell, or whose body does not settle, says nothing about the wheel's internal dynamics.
+    premises = [
+        Premise(
+            "both runs stay balanced (|theta_b| < the fall angle)",
+            max(calm_r["max_abs_theta_b"], paper_r["max_abs_theta_b"]) < FALL_ANGLE,
+            f"max |theta_b| = {max(calm_r['max_abs_theta_b'], paper_r['max_abs_theta_b']):.3g} rad, "
+            f"fall at {FALL_ANGLE:.3g} rad",
+        ),
+        Premise(
+            "theta_b settles: within phi/c over the last 10 s of both runs (Theorem 3's hypothesis)",
+            max(calm_r["max_abs_theta_b_last_10s"], paper_r["max_abs_theta_b_last_10s"]) <= layer,
+            f"max |theta_b| over the last 10 s = "
+            f"{max(calm_r['max_abs_theta_b_last_10s'], paper_r['max_abs_theta_b_last_10s']):.3g} rad, "
+            f"phi/c = {layer:.3g} rad",
+        ),
+        Premise(
+            "the runs cover at least 5 time constants Q/Dw of the wheel",
+            calm_r["horizon_s"] >= 5.0 / calm_r["decay_rate_Dw_over_max_Q"],
+            f"{calm_r['horizon_s']:g} s against Q/Dw = {1 / calm_r['decay_rate_Dw_over_max_Q']:.3g} s",
+        ),
+    ]
     # Without tau_ex, P -> 0, so theta_w' -> 0 at the rate Dw/Q; with it, theta_w' ends inside sup|P|/Dw.
     decays = calm_r["max_abs_omega_w_last_10s"] <= 0.05 * abs(calm_r["omega_w_at_5s"])
     bounded = paper_r["max_abs_omega_w_last_10s"] <= paper_r["ultimate_bound_sup_P_over_Dw_after_5s"]
@@ -612,6 +718,7 @@ def claim_internal_dynamics(paper: Run, calm: Run, plant: MwipParams = TRUE) -> 
         examples=2,
         evidence=results,
         counterexample=None if ok else results,
+        premises=premises,
     )
 
 
