@@ -24,24 +24,52 @@ def _parse_set(items: list[str]) -> dict[str, str]:
     return parameters
 
 
-def cmd_build(out: str, model: list[str] | None = None) -> int:
+def cmd_build(out: str, model: list[str] | None = None, verified: bool = False) -> int:
     """``mwip-cosim build``: build and validate the FMUs (see :func:`mwip_cosim.build.build_fmus`).
+
+    Every FMU gets ``documentation/index.html`` saying "not verified"; with ``verified``, the FMUs just
+    built are verified (:func:`verification.verify`, profile ``ci``, into ``<out>/verification``) and the
+    verdicts embedded in their pages (:func:`mwip_cosim.build.documentation.embed_verdicts`).
 
     Parameters
     ----------
     out : str
         Output directory.
     model : list of str, optional
-        Build only these FMUs.
+        Build only these FMUs (with ``verified``, the verification builds the others it needs).
+    verified : bool, optional
+        Verify the FMUs built and embed the verdicts in their documentation.
 
     Returns
     -------
     int
-        Exit code.
+        Exit code: 1 if ``verified`` was asked and a verifiable FMU refused the verdicts (its sources
+        changed while verifying).
     """
     from mwip_cosim.build import build_fmus
+    from mwip_cosim.build.documentation import PAGES, embed_verdicts, git_provenance
 
+    # The checkout's state before the build writes anything into it.
+    git = git_provenance()
     build_fmus(out, model)
+    if not verified:
+        return 0
+    from verification import verify
+    from verification.runner import CLAIM_IDS, verdict_table
+
+    # Here, not in mwip_cosim.build: the build may not import the verification (tests/test_layout.py).
+    with progress_bar("verify", len(CLAIM_IDS) + 1) as bar:
+        summary = verify(Path(out) / "verification", profile="ci", fmus_dir=out, progress=bar)
+    print(verdict_table(summary))
+    done = embed_verdicts(out, summary, git=git, quiet=False)
+    refused = sorted(m for m, ok in done.items() if not ok and PAGES[m].claims != ())
+    if refused:
+        print(
+            f"mwip-cosim: error: {', '.join(refused)} refused the verdicts: the sources changed while verifying "
+            f"(summary source_tag {summary.get('source_tag')}); their pages say not verified",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -499,6 +527,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build", help="build and validate every FMU")
     p.add_argument("--out", default="build/fmus", help="output directory (default build/fmus)")
     p.add_argument("--model", action="append", help="build only this FMU (repeatable)")
+    p.add_argument(
+        "--verified",
+        action="store_true",
+        help="verify the FMUs built (profile ci, into OUT/verification) and embed the verdicts in their "
+        "documentation/index.html",
+    )
     p.set_defaults(execute=cmd_build)
 
     p = sub.add_parser("validate", help="run fmpy's validator on the FMUs of a directory")

@@ -2,11 +2,14 @@
 
 - :mod:`~mwip_cosim.build.fmus`: the FMUs of the project, the bundled copy of :mod:`mwip` under a
   content-hashed name, the model description's additions, validation, ``build_fmus.py``'s ``main``;
+- :mod:`~mwip_cosim.build.documentation`: each FMU's ``documentation/index.html``, with the verdicts of
+  the verification embedded only when computed from the FMU's own sources;
 - :mod:`~mwip_cosim.build.native`: the C compiler, the runtime (``mwip_cosim/runtime``) and the plain
   C host (``mwip_cosim/c_host``);
 - :mod:`~mwip_cosim.build.cross`: the runtime for win64 and darwin64, cross-compiled with zig.
 """
 
+from mwip_cosim.build.documentation import DOCUMENTATION, embed_verdicts, git_provenance, write_documentation
 from mwip_cosim.build.fmus import (
     DEFAULT_OUT,
     ENTRY_SCRIPT,
@@ -27,6 +30,7 @@ from mwip_cosim.build.fmus import (
     source_tag,
     unpack_fmu,
     validate,
+    variable_rows,
     variables_markdown,
 )
 from mwip_cosim.build.native import (
@@ -49,6 +53,7 @@ from mwip_cosim.build.native import (
 __all__ = [
     "C_HOST_SOURCE",
     "DEFAULT_OUT",
+    "DOCUMENTATION",
     "ENTRY_SCRIPT",
     "FMUS",
     "LIBRARY_EXTENSIONS",
@@ -68,10 +73,12 @@ __all__ = [
     "compile_c_host",
     "compile_runtime",
     "default_problems",
+    "embed_verdicts",
     "ensure_fmus",
     "fmi_headers",
     "fmu_tag",
     "fmus_current",
+    "git_provenance",
     "install_runtime",
     "installed_fmu_builder",
     "main",
@@ -80,5 +87,7 @@ __all__ = [
     "source_tag",
     "unpack_fmu",
     "validate",
+    "variable_rows",
     "variables_markdown",
+    "write_documentation",
 ]

@@ -384,6 +384,10 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
     tag = source_tag()
     built = []
     loaded = set(sys.modules)
+    from mwip_cosim.build.documentation import git_provenance, write_documentation  # it imports this module
+
+    # Before anything is written: an output directory inside the checkout must not make it look dirty.
+    git = git_provenance()
     with tempfile.TemporaryDirectory(prefix="mwip_build_") as staging:
         staging = Path(staging)
         from mwip_cosim.build.cross import runtime_binaries  # cross imports this module
@@ -412,6 +416,8 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
                     del sys.modules[name]
                 if str(staging) in sys.path:
                     sys.path.remove(str(staging))
+            # Every FMU carries its page; "not verified" until `build --verified` embeds current verdicts.
+            write_documentation(Path(path), None, git=git)
             problems = validate(path) + default_problems(Path(path))
             if problems:
                 raise BuildError(
@@ -475,6 +481,35 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def variable_rows(path: str | Path) -> list[tuple[str, str, str, str, str, str]]:
+    """An FMU's variables as plain text: name, causality, variability, start, unit, description.
+
+    The one source of the variable tables: :func:`variables_markdown` (the docs) and the FMU's own
+    ``documentation/index.html`` (:mod:`~mwip_cosim.build.documentation`) render these rows.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The FMU; only its ``modelDescription.xml`` is read.
+
+    Returns
+    -------
+    list of tuple of str
+        One row per variable in model-description order, unescaped; a description's trailing
+        `` [unit]`` is dropped when the unit column says it already.
+    """
+    from fmpy import read_model_description
+
+    md = read_model_description(str(path))
+    rows = []
+    for v in md.modelVariables:
+        description = v.description
+        if v.unit and description.endswith(f" [{v.unit}]"):
+            description = description[: -len(v.unit) - 3]
+        rows.append((v.name, v.causality, v.variability, f"{v.start}", v.unit or "", description))
+    return rows
+
+
 def variables_markdown(path: str | Path) -> str:
     """A Markdown table of an FMU's variables: name, causality, variability, start, unit, description.
 
@@ -486,15 +521,10 @@ def variables_markdown(path: str | Path) -> str:
     Returns
     -------
     str
-        The table, one row per variable in model-description order.
+        The table, one row per variable in model-description order (:func:`variable_rows`).
     """
-    from fmpy import read_model_description
-
-    md = read_model_description(str(path))
     rows = ["| name | causality | variability | start | unit | description |", "|---|---|---|---|---|---|"]
-    for v in md.modelVariables:
-        description = v.description.replace("|", "\\|")
-        if v.unit and description.endswith(f" [{v.unit}]"):
-            description = description[: -len(v.unit) - 3]
-        rows.append(f"| `{v.name}` | {v.causality} | {v.variability} | {v.start} | {v.unit or ''} | {description} |")
+    for name, causality, variability, start, unit, description in variable_rows(path):
+        description = description.replace("|", "\\|")
+        rows.append(f"| `{name}` | {causality} | {variability} | {start} | {unit} | {description} |")
     return "\n".join(rows)
