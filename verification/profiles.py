@@ -18,7 +18,7 @@ class Profile:
     Attributes
     ----------
     name : str
-        ``"ci"`` or ``"thorough"``.
+        ``"quick"``, ``"ci"`` or ``"thorough"``.
     max_examples : int
         Hypothesis examples per property.
     simulations : int
@@ -31,6 +31,8 @@ class Profile:
 
 
 PROFILES = {
+    # For the mutation run (verification.mutants), which repeats the whole verification once per mutant.
+    "quick": Profile("quick", max_examples=150, simulations=2),
     "ci": Profile("ci", max_examples=400, simulations=4),
     "thorough": Profile("thorough", max_examples=10_000, simulations=24),
 }

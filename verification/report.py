@@ -152,6 +152,10 @@ def markdown(summary: dict, figures: list[str]) -> str:
     for c in summary["claims"]:
         lines.append(f"| `{c['id']}` | **{c['verdict']}** | {c['examples']} | {c['equation']} | {c['domain']} |")
     lines.append("")
+    if "mutations" in summary:
+        from .mutants import markdown_table
+
+        lines += markdown_table(summary["mutations"])
     for name in figures:
         lines += [f"![{name}]({name})", ""]
     for c in summary["claims"]:
@@ -193,6 +197,48 @@ def markdown(summary: dict, figures: list[str]) -> str:
             ]
     lines += ["## Versions", "", "```json", json.dumps(summary["versions"], indent=1), "```", ""]
     return "\n".join(lines)
+
+
+def _html_mutations(mutations: dict) -> str:
+    """The mutation table of :func:`verification.mutants.mutation_run` as HTML (killed cells in bold).
+
+    Parameters
+    ----------
+    mutations : dict
+        ``summary["mutations"]``.
+
+    Returns
+    -------
+    str
+        A heading, the claims no mutant killed, and the table.
+    """
+    claims = list(mutations["baseline"])
+    missed = mutations["claims_not_killed"]
+    head = "".join(f"<th><code>{html.escape(c)}</code></th>" for c in claims)
+    rows = "<tr><td>baseline</td><td>none</td>" + "".join(f"<td>{mutations['baseline'][c]}</td>" for c in claims)
+    for m in mutations["mutants"]:
+        cells = (
+            ["<td><strong>crashed</strong></td>"] * len(claims)
+            if m["crashed"]
+            else [
+                f"<td><strong>killed: {'check raised' if c in m['killed_by_crash'] else html.escape(m['verdicts'][c])}"
+                "</strong></td>"
+                if c in m["killed"]
+                else f"<td>{html.escape(m['verdicts'][c])}</td>"
+                for c in claims
+            ]
+        )
+        rows += f"</tr><tr><td>{html.escape(m['id'])}</td><td>{html.escape(m['description'])}</td>" + "".join(cells)
+    finding = (
+        "<p><strong>Claims no mutant killed:</strong> " + ", ".join(f"<code>{html.escape(c)}</code>" for c in missed)
+        if missed
+        else "<p>Every claim is killed by at least one mutant."
+    )
+    return (
+        f"<h2>Mutation testing</h2><p>Profile <code>{html.escape(mutations['profile'])}</code>, seed "
+        f"{mutations['seed']}, {mutations['wall_time_s']:g} s.</p>{finding}</p>"
+        f"<table><tr><th>mutant</th><th>defect</th>{head}</tr>{rows}</tr></table>"
+    )
 
 
 def html_report(summary: dict, figures: list[str]) -> str:
@@ -244,6 +290,8 @@ def html_report(summary: dict, figures: list[str]) -> str:
         for c in summary["claims"]
     )
     images = "".join(f"<p><img src='{name}' alt='{name}' style='max-width:100%'></p>" for name in figures)
+    if "mutations" in summary:
+        images = _html_mutations(summary["mutations"]) + images
     return (
         "<!doctype html><html><head><meta charset='utf-8'><title>Verification of Ri et al. (2014)</title>"
         "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}td,th{border:1px solid #ccc;"
@@ -303,10 +351,11 @@ def write_reports(out: Path, summary: dict, figures: dict) -> None:
     summary : dict
         From :func:`verification.verify`.
     figures : dict
-        Data for :func:`plot_figures`.
+        Data for :func:`plot_figures`; empty for none.
     """
     out.mkdir(parents=True, exist_ok=True)
-    names = plot_figures(out, figures)
+    # No figures when a check raised (verify(keep_going=True)): their data is incomplete.
+    names = plot_figures(out, figures) if figures else []
     atomic_write_text(out / "summary.json", json.dumps(_clean(summary), indent=2, default=_json_default) + "\n")
     atomic_write_text(out / "report.md", markdown(summary, names))
     atomic_write_text(out / "report.html", html_report(summary, names))

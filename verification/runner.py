@@ -12,7 +12,7 @@ from mwip_cosim.scenario.box import UncertaintyBox
 from mwip_cosim.scenario.metrics import sampled_disturbance
 
 from .bounds import claim_a_positive, claim_q_positive
-from .claims import Claim
+from .claims import INCONCLUSIVE, Claim
 from .lmi import claim_observer_lmi
 from .lyapunov import claim_lyapunov_decrease
 from .profiles import select_profile
@@ -66,6 +66,8 @@ def verify(
     fmus_dir: str | Path = "build/fmus",
     user_X: list[tuple[float, float, float, float]] | None = None,
     progress: Callable[[str], None] | None = None,
+    mutants: bool = False,
+    keep_going: bool = False,
 ) -> dict:
     """Check every claim of :data:`CLAIM_IDS` and write ``summary.json``, ``report.md``, ``report.html``, JUnit XML.
 
@@ -74,7 +76,7 @@ def verify(
     out : str or pathlib.Path, optional
         Output directory (default ``reports/verification``).
     profile : str, optional
-        ``"ci"`` or ``"thorough"``; default ``$MWIP_VERIFY_PROFILE`` or ``ci``.
+        ``"quick"``, ``"ci"`` or ``"thorough"``; default ``$MWIP_VERIFY_PROFILE`` or ``ci``.
     seed : int, optional
         Seed of hypothesis and of the random simulations.
     box : UncertaintyBox, optional
@@ -85,6 +87,13 @@ def verify(
         Extra observer gains to certify.
     progress : callable, optional
         Receives a line as each claim starts.
+    mutants : bool, optional
+        Then also run the mutation testing of :mod:`verification.mutants` (profile ``quick``, the same
+        seed) and store its table under ``mutations``.
+    keep_going : bool, optional
+        A check that raises gives an ``inconclusive`` verdict, with the exception as its reason, instead
+        of stopping the run (the figures are then left out). The mutation run uses it, so that one check
+        broken by a planted defect does not hide the verdicts of the others.
 
     Returns
     -------
@@ -105,10 +114,27 @@ def verify(
 
     command = reproduce_command(prof.name, seed, box, user_X)
 
+    raised: list[str] = []
+
     def timed(name: str, fn: Callable[[], Claim]) -> Claim:
         say(f"checking {name} ...")
         start = time.perf_counter()
-        claim = fn()
+        try:
+            claim = fn()
+        except Exception as exc:
+            if not keep_going:
+                raise
+            raised.append(name)
+            claim = Claim(
+                id=name,
+                statement="(the check raised before giving a verdict)",
+                equation="",
+                verdict=INCONCLUSIVE,
+                domain="none",
+                examples=0,
+                evidence={"raised": f"{type(exc).__name__}: {exc}"},
+                reason=f"the check raised {type(exc).__name__}: {exc}",
+            )
         timing[name] = time.perf_counter() - start
         claim.reproduce = command
         claims.append(claim)
@@ -127,7 +153,13 @@ def verify(
 
     timed("observer_lmi", lmi)
     say("simulating the paper's scenario in continuous time ...")
-    paper = paper_run()
+    try:
+        paper = paper_run()
+    except Exception:
+        if not keep_going:
+            raise
+        paper = None  # the claims that need it raise in turn, each an inconclusive verdict
+
     timed("observer_convergence", lambda: claim_observer_convergence(lmi_result["cert"], prof, seed, paper))
     cases: list[dict] = []
 
@@ -160,7 +192,8 @@ def verify(
 
     timed("assumption1_paper_scenario", assumption1)
     assert [c.id for c in claims] == list(CLAIM_IDS)
-    figures.update(paper=paper, cosim=cosim, cases=cases, lmi_curve=lmi_result["curve"])
+    if not raised and paper is not None:
+        figures.update(paper=paper, cosim=cosim, cases=cases, lmi_curve=lmi_result["curve"])
     summary = {
         "claims": [c.to_dict() for c in claims],
         "profile": prof.name,
@@ -172,6 +205,13 @@ def verify(
         "source_tag": source_tag(),
         "wall_time_s": {k: round(v, 3) for k, v in timing.items()},
     }
+    if keep_going:
+        summary["raised"] = raised
+    if mutants:
+        from .mutants import mutation_run
+
+        say("mutation testing: the baseline and every mutant, two at a time ...")
+        summary["mutations"] = mutation_run(seed=seed, progress=say)
     summary = as_json(summary)
     write_reports(Path(out), summary, figures)
     return summary

@@ -219,7 +219,17 @@ def _parse_X(items: list[str]) -> list[tuple[float, float, float, float]]:
     return out
 
 
-def cmd_verify(out: str, profile: str | None, seed: int, box: str, X: list[str], fmus: str, quiet: bool) -> int:
+def cmd_verify(
+    out: str,
+    profile: str | None,
+    seed: int,
+    box: str,
+    X: list[str],
+    fmus: str,
+    quiet: bool,
+    mutants: bool = False,
+    keep_going: bool = False,
+) -> int:
     """``mwip-cosim verify``: a verdict on every claim of the paper (see :func:`verification.verify`).
 
     Parameters
@@ -227,7 +237,7 @@ def cmd_verify(out: str, profile: str | None, seed: int, box: str, X: list[str],
     out : str
         Output directory.
     profile : str or None
-        ``ci`` or ``thorough`` (default: ``$MWIP_VERIFY_PROFILE`` or ``ci``).
+        ``quick``, ``ci`` or ``thorough`` (default: ``$MWIP_VERIFY_PROFILE`` or ``ci``).
     seed : int
         Seed of hypothesis and of the random simulations.
     box : str
@@ -238,6 +248,10 @@ def cmd_verify(out: str, profile: str | None, seed: int, box: str, X: list[str],
         FMU directory (built there if missing or stale).
     quiet : bool
         No progress lines.
+    mutants : bool, optional
+        Then also run the mutation testing (:mod:`verification.mutants`) and report its table.
+    keep_going : bool, optional
+        A check that raises gives an inconclusive verdict instead of stopping the run.
 
     Returns
     -------
@@ -252,8 +266,12 @@ def cmd_verify(out: str, profile: str | None, seed: int, box: str, X: list[str],
         parsed_box = UncertaintyBox.parse(box) if box else None
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
-    # One line per claim checked, and one for the continuous-time run of the paper's scenario.
-    with progress_bar("verify", len(CLAIM_IDS) + 1, enabled=not quiet) as bar:
+    from verification.mutants import MUTANTS
+
+    # One line per claim checked, and one for the continuous-time run of the paper's scenario; with
+    # --mutants one more to start the mutation run and one per run (the baseline and each mutant).
+    steps = len(CLAIM_IDS) + 1 + (len(MUTANTS) + 2 if mutants else 0)
+    with progress_bar("verify", steps, enabled=not quiet) as bar:
         summary = verify(
             out,
             profile=profile,
@@ -262,8 +280,16 @@ def cmd_verify(out: str, profile: str | None, seed: int, box: str, X: list[str],
             fmus_dir=fmus,
             user_X=_parse_X(X),
             progress=bar,
+            mutants=mutants,
+            keep_going=keep_going,
         )
     print(verdict_table(summary))
+    if mutants:
+        m = summary["mutations"]
+        for row in m["mutants"]:
+            kills = "crashed" if row["crashed"] else (", ".join(row["killed"]) or "nothing")
+            print(f"mutant {row['id']}: kills {kills}")
+        print(f"claims no mutant killed: {', '.join(m['claims_not_killed']) or 'none'} ({m['wall_time_s']:g} s)")
     print(
         f"profile {summary['profile']}, seed {summary['seed']}; "
         f"wrote {out}/: summary.json, report.md, report.html, junit.xml"
@@ -638,12 +664,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("verify", help="a machine verdict, with evidence, on every claim of the paper")
     p.add_argument("--out", default="reports/verification", help="output directory (default reports/verification)")
-    p.add_argument("--profile", choices=["ci", "thorough"], default=None, help="hypothesis effort (default ci)")
+    p.add_argument(
+        "--profile", choices=["quick", "ci", "thorough"], default=None, help="hypothesis effort (default ci)"
+    )
     p.add_argument("--seed", type=int, default=20141, help="seed of hypothesis and of the random simulations")
     p.add_argument("--box", default="", help="body-parameter box, e.g. mb=150:400,Ib=40:80,l=0.2:0.4")
     p.add_argument("--X", action="append", default=[], metavar="C1,C2,C3,C4", help="also certify this observer gain")
     p.add_argument("--fmus", default="build/fmus", help="FMU directory; built there if missing or stale")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument(
+        "--mutants",
+        action="store_true",
+        help="then plant each defect of verification.mutants in a temporary copy of mwip.core, rerun the "
+        "verification on it (profile quick, same seed, two at a time; about 5 minutes) and report which "
+        "claims' verdicts each defect moves, and which claims none moves (summary.json 'mutations')",
+    )
+    p.add_argument(
+        "--keep-going",
+        action="store_true",
+        help="a check that raises gives an inconclusive verdict (the exception as reason) instead of stopping "
+        "the run; each mutant's run uses it",
+    )
     p.set_defaults(execute=cmd_verify)
     return parser
 

@@ -1,0 +1,87 @@
+"""Mutation testing of the verification (verification/mutants.py): every claim must see a planted defect."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from verification.mutants import MUTANTS, MutantNotApplicableError, mutation_run, package_dir, prepare
+from verification.mutants import _environment as mutant_environment
+from verification.runner import CLAIM_IDS
+
+#: Claims that no defect in the code the FMUs run can move, each with the reason.
+UNKILLABLE: dict[str, str] = {
+    # Its verdict is already "fails", and the worst sample is t = 0, where the estimate starts at zero by
+    # design and the paper's own tau_ex(0) = 100 N.m gives |tau_tilde_1| of about 105 against d1 = 1: a
+    # defect can only make the observer worse, never bring that sample under d1. (A defect that made the
+    # co-simulation itself fail would move it, to inconclusive, but only by a crash of the check.)
+    "assumption1_paper_scenario": "fails at t = 0 for every observer: tau_d_hat(0) = 0, tau_d(0) ~ 105 N.m",
+}
+
+
+@pytest.mark.parametrize("mutant", MUTANTS, ids=[m.id for m in MUTANTS])
+def test_every_snippet_is_found_exactly_once(mutant):
+    """A refactor of the core that loses a snippet must fail here, not disable the mutant silently."""
+    assert mutant.count(package_dir()) == 1
+
+
+def test_mutant_ids_are_unique():
+    assert len({m.id for m in MUTANTS}) == len(MUTANTS)
+
+
+def test_a_missing_snippet_raises(tmp_path):
+    src = prepare(tmp_path, None)
+    mutant = MUTANTS[0]
+    mutant.apply(src / "mwip")
+    with pytest.raises(MutantNotApplicableError):
+        mutant.apply(src / "mwip")  # the snippet is gone once applied
+
+
+def test_prepare_mutates_only_the_copy(tmp_path):
+    mutant = next(m for m in MUTANTS if m.id == "dropped_tau_d2")
+    original = (package_dir() / "core" / mutant.file).read_text()
+    src = prepare(tmp_path, mutant)
+    copied = (src / "mwip" / "core" / mutant.file).read_text()
+    assert mutant.replacement in copied and mutant.snippet not in copied
+    assert (package_dir() / "core" / mutant.file).read_text() == original
+
+
+def _simulate(workdir: Path, mutant) -> dict[str, list[float]]:
+    """Build the plant and TSMC-NDO FMUs from a (mutated) copy in a subprocess and co-simulate 1 s."""
+    src = prepare(workdir, mutant)
+    env = mutant_environment(src)
+    fmus, csv_path = workdir / "fmus", workdir / "run.csv"
+    cli = [sys.executable, "-m", "mwip_cosim.cli"]
+    build = [*cli, "build", "--out", str(fmus), "--model", "MwipPlant", "--model", "TsmcNdoController"]
+    subprocess.run(build, cwd=workdir, env=env, check=True, capture_output=True, timeout=600)
+    simulate = [*cli, "simulate", "--fmus", str(fmus), "--stop-time", "1", "--output", str(csv_path), "-q"]
+    subprocess.run(simulate, cwd=workdir, env=env, check=True, capture_output=True, timeout=600)
+    with csv_path.open() as f:
+        rows = list(csv.DictReader(f))
+    return {name: [float(r[name]) for r in rows] for name in rows[0]}
+
+
+@pytest.mark.integration
+def test_a_mutant_changes_what_the_fmus_do(tmp_path):
+    """The FMUs built from a mutated copy see the defect: the torque of the 1 s run differs from the baseline's."""
+    base = _simulate(tmp_path / "base", None)
+    mutated = _simulate(tmp_path / "mutant", next(m for m in MUTANTS if m.id == "dropped_tau_d2"))
+    column = next(name for name in base if name.endswith(".u"))
+    assert len(base[column]) == len(mutated[column])
+    assert max(abs(a - b) for a, b in zip(base[column], mutated[column], strict=True)) > 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_every_claim_is_killed_by_some_mutant():
+    """The full mutation run (profile quick): no claim's check is blind to every planted defect."""
+    assert os.cpu_count()  # two subprocesses at a time
+    result = mutation_run()
+    assert list(result["baseline"]) == list(CLAIM_IDS)
+    assert not any(m["crashed"] for m in result["mutants"]), [m["error"] for m in result["mutants"]]
+    assert result["claims_not_killed"] == sorted(UNKILLABLE, key=CLAIM_IDS.index), result
