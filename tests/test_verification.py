@@ -280,3 +280,12 @@ def test_internal_dynamics_of_a_loop_that_fell_is_inconclusive():
     fallen = dataclasses.replace(calm, signals={**calm.signals, "theta_b": calm.signals["theta_b"] + 2.0})
     claim = claim_internal_dynamics(fallen, calm)
     assert claim.verdict == "inconclusive" and "stay balanced" in claim.reason
+
+
+def test_finite_time_of_a_run_that_ended_before_tf_is_inconclusive():
+    """A run that fell before Tf (the integration stops there) has nothing after Tf: no verdict, no crash."""
+    from verification.simulation import claim_finite_time_convergence, paper_run
+
+    short = paper_run(t_end=0.5)
+    claim = claim_finite_time_convergence(short)
+    assert claim.verdict == "inconclusive" and "past Tf" in claim.reason

@@ -549,7 +549,8 @@ def claim_finite_time_convergence(
     layer = gains.phi / gains.c
     in_layer = bool(np.abs(s["S"]).max() <= gains.phi)
     after = t > gains.Tf
-    late_theta = float(np.abs(s["theta_b"][after]).max())
+    # A run that ends before Tf (it fell: the integration stops there) has no "after Tf" to bound.
+    late_theta = float(np.abs(s["theta_b"][after]).max()) if after.any() else float("nan")
     tracking = float(np.abs(e).max())
     exact_zero = late_theta <= 1e-9
     within = in_layer and tracking <= layer and late_theta <= layer
@@ -581,13 +582,18 @@ def claim_finite_time_convergence(
             "boundary_layer_bound_phi_over_c": layer,
             "max_abs_theta_b_minus_v": tracking,
             "max_abs_theta_b_after_Tf": late_theta,
-            "max_abs_theta_b_after_5s": float(np.abs(s["theta_b"][t >= 5.0]).max()),
+            "max_abs_theta_b_after_5s": float(np.abs(s["theta_b"][t >= 5.0]).max()) if (t >= 5.0).any() else None,
             "sgn_under_assumption_1": sgn_evidence,
         },
         counterexample=None
         if within or exact_zero
         else {"max_abs_theta_b_after_Tf": late_theta, "bound": layer, "max_abs_S": float(np.abs(s["S"]).max())},
         premises=[
+            Premise(
+                "the run goes on past Tf (it did not fall before)",
+                bool(after.any()),
+                f"the run ends at t = {t[-1]:.3g} s, Tf = {gains.Tf:g} s",
+            ),
             Premise(
                 "the boundary layer |S| <= phi is reached and kept along the run",
                 in_layer,
