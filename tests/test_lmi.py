@@ -151,7 +151,7 @@ def test_inaccurate_final_solve_is_no_certificate(monkeypatch):
     assert cert.alpha_edge > 0  # the bisection's solves were OPTIMAL ...
     assert cert.status == cp.OPTIMAL_INACCURATE and not cert.certified  # ... the final one was not
     assert cert.P == [] and "not OPTIMAL" in cert.message
-    premises = lmi._premises(cert)
+    premises = lmi.certificate_premises(cert)
     unmet = [p for p in premises if not p.met]
     assert [p.name for p in unmet] == [SOLVER_PREMISE] and "optimal_inaccurate" in unmet[0].detail
     claim = Claim(id="t", statement="", equation="", verdict="holds", domain="", examples=1, premises=premises)
@@ -169,5 +169,17 @@ def test_inaccurate_solver_makes_the_claim_inconclusive(monkeypatch):
 
 
 def test_claim_premises_are_met_for_the_paper_gain(paper_cert):
-    names = {p.name: p.met for p in lmi._premises(paper_cert)}
+    names = {p.name: p.met for p in lmi.certificate_premises(paper_cert)}
     assert names == {SOLVER_PREMISE: True, EXACT_PREMISE: True}
+
+
+def test_observer_convergence_on_an_uncertified_solve_is_inconclusive_not_a_finding(monkeypatch):
+    """Without an OPTIMAL certificate the convergence claim has no rate to test: inconclusive, not fails."""
+    from verification.profiles import Profile
+    from verification.simulation import claim_observer_convergence, paper_run
+
+    _inaccurate_final_solve(monkeypatch)
+    cert = lmi.certify(lmi.PAPER_X, math.pi)
+    assert not cert.certified
+    claim = claim_observer_convergence(cert, Profile("q", max_examples=1, simulations=1), 1, paper_run(t_end=2.0))
+    assert claim.verdict == "inconclusive" and "OPTIMAL" in claim.reason

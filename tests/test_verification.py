@@ -282,10 +282,42 @@ def test_internal_dynamics_of_a_loop_that_fell_is_inconclusive():
     assert claim.verdict == "inconclusive" and "stay balanced" in claim.reason
 
 
-def test_finite_time_of_a_run_that_ended_before_tf_is_inconclusive():
-    """A run that fell before Tf (the integration stops there) has nothing after Tf: no verdict, no crash."""
-    from verification.simulation import claim_finite_time_convergence, paper_run
+def test_ultimate_bound_is_judged_on_runs_under_theorem_2s_premises_and_can_fail():
+    """The paper's run violates Assumption 1 (not judged); a run that ended before Tf has no verdict; a run
+    under the premises whose S leaves the layer (planted) fails the claim."""
+    from verification.simulation import assumption1_run, claim_finite_time_convergence, paper_run
 
+    paper, calm = paper_run(t_end=6.0), assumption1_run(t_end=3.0)
+    claim = claim_finite_time_convergence(paper, calm=calm)
+    assert claim.verdict == "holds" and claim.examples == 1  # only the run under the premises is judged
+    assert not claim.evidence["runs"]["paper"]["assumption1_held"]
     short = paper_run(t_end=0.5)
-    claim = claim_finite_time_convergence(short)
-    assert claim.verdict == "inconclusive" and "past Tf" in claim.reason
+    assert claim_finite_time_convergence(short, calm=short).verdict == "inconclusive"
+    kicked = calm.signals["S"].copy()
+    kicked[len(kicked) // 2] = 2 * TSMC_NDO_GAINS.phi  # planted: S leaves the layer once
+    planted = dataclasses.replace(calm, signals={**calm.signals, "S": kicked})
+    failed = claim_finite_time_convergence(paper, calm=planted)
+    assert failed.verdict == "fails" and failed.counterexample["run"] == "assumption1_run"
+
+
+@pytest.mark.parametrize(
+    ("defect", "law_gains"),
+    [
+        ("gamma negated", lambda c, gamma, d1, d2: (c, -gamma, d1, d2)),
+        ("D2 d1 term dropped", lambda c, gamma, d1, d2: (c, gamma, 0.0, d2)),
+        ("k halved", lambda c, gamma, d1, d2: (c, gamma / 2, d1 / 2, d2 / 2)),
+    ],
+)
+def test_reaching_time_catches_a_law_whose_gain_falls_short_of_k(monkeypatch, defect, law_gains):
+    """The law's switching gain planted short of eq. (26)'s k: the tight envelope of eq. (29) breaks."""
+    import mwip_cosim.reference.continuous as continuous
+    from verification.simulation import claim_reaching_time, reaching_cases
+
+    real = continuous.tsmc_ndo_torque
+
+    def planted(k_hat, theta_b, omega_b, reference, tau_d_hat, c, gamma, d1, d2, phi):
+        return real(k_hat, theta_b, omega_b, reference, tau_d_hat, *law_gains(c, gamma, d1, d2), phi)
+
+    monkeypatch.setattr(continuous, "tsmc_ndo_torque", planted)
+    claim = claim_reaching_time(reaching_cases())
+    assert claim.verdict == "fails", (defect, claim.verdict, claim.reason)

@@ -93,6 +93,9 @@ class Claim:
         if unmet and self.verdict != INCONCLUSIVE:
             # The check's outcome is kept as evidence; it is not a verdict.
             self.evidence = {**self.evidence, "verdict_if_premises_held": self.verdict}
+            if self.counterexample is not None:  # not a counterexample to the claim while a premise failed
+                self.evidence["counterexample_if_premises_held"] = self.counterexample
+                self.counterexample = None
             self.verdict = INCONCLUSIVE
             self.reason = "; ".join(
                 f"premise not met: {p.name} ({p.detail})" if p.detail else f"premise not met: {p.name}" for p in unmet

@@ -417,8 +417,19 @@ def certify(
     return cert
 
 
-def _premises(cert: Certificate) -> list:
-    """What a verdict resting on ``cert`` needs: an OPTIMAL solver status and an exactly checked ``P``."""
+def certificate_premises(cert: Certificate) -> list:
+    """What a verdict resting on ``cert`` needs: an OPTIMAL solver status and an exactly checked ``P``.
+
+    Parameters
+    ----------
+    cert : Certificate
+        From :func:`certify`.
+
+    Returns
+    -------
+    list of Premise
+        Each with whether it was met; empty where the verdict needs no solver (the eigenvalue bound decided).
+    """
     from .claims import Premise
 
     where = f"|theta_b| <= {cert.theta_max:.4g}"
@@ -502,12 +513,12 @@ def claim_observer_lmi(user_X: list[tuple[float, float, float, float]] | None = 
             "message": c.message,
         }
 
-    full_premises = _premises(full)
+    full_premises = certificate_premises(full)
     if full.certified:
         verdict, domain, basis, premises = HOLDS, "every theta_b (|theta_b| <= pi)", full, full_premises
     elif all(p.met for p in full_premises) and upright.certified:
         verdict, domain, basis = HOLDS_ON_DOMAIN, "|theta_b| <= pi/2", upright
-        premises = full_premises + _premises(upright)
+        premises = full_premises + certificate_premises(upright)
     else:
         verdict, domain, basis, premises = FAILS, "none", full, full_premises
     claim = Claim(

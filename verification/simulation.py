@@ -35,7 +35,7 @@ from mwip_cosim.reference.continuous import ClosedLoop
 from mwip_cosim.scenario import PAPER
 
 from .claims import FAILS, HOLDS, Claim, Premise
-from .lmi import Certificate
+from .lmi import Certificate, certificate_premises
 from .profiles import Profile
 
 
@@ -204,6 +204,9 @@ def claim_observer_convergence(
             examples=0,
             evidence={"certificate": cert.message},
             counterexample={"X": list(cert.X), "why": cert.message},
+            # A certificate missing because the solver was not OPTIMAL, or its P failed the exact check, is
+            # no finding against the observer: those premises make the verdict inconclusive.
+            premises=certificate_premises(cert),
         )
     P, alpha = np.array(cert.P), cert.alpha
     rng = np.random.default_rng(seed)
@@ -265,15 +268,15 @@ def claim_observer_convergence(
     measured_late = float(v[late].max()) if late.any() else float("nan")
     late_ok = measured_late <= ultimate * (1 + 1e-3) if late.any() else True
     holds = worst_ratio <= 1.0 + 1e-6 and comparison_ok and late_ok
-    # The ultimate bound on |tau_tilde| (Euclidean, from the P-norm) against Assumption 1's box: a bound above
-    # min(d1, d2) means the observer, at this gain and under this disturbance, cannot be expected to keep
-    # Assumption 1, which is what assumption1_paper_scenario measures.
+    # The ultimate bound on |tau_tilde| (Euclidean, from the P-norm) against Assumption 1's box: only a bound
+    # within min(d1, d2) guarantees Assumption 1; above it, the bound leaves it open, and what happens is what
+    # assumption1_paper_scenario measures.
     ultimate_euclid = ultimate / math.sqrt(lam.min())
     late_tilde = [float(np.abs(tilde[late, i]).max()) if late.any() else float("nan") for i in (0, 1)]
     assumption1_link = {
         "d": [gains.d1, gains.d2],
         "ultimate_bound_euclidean": ultimate_euclid,
-        "predicts_assumption1_violated": ultimate_euclid > min(gains.d1, gains.d2),
+        "ultimate_bound_guarantees_assumption1": ultimate_euclid <= min(gains.d1, gains.d2),
         "measured_late_max_abs_tau_tilde": late_tilde,
         "measured_late_violates_assumption1": late_tilde[0] > gains.d1 or late_tilde[1] > gains.d2,
     }
@@ -352,6 +355,18 @@ def _reaching_case(
     envelope = abs(S0) - decrease
     outside = np.abs(run.signals["S"]) > target
     path_excess = float(np.max(np.abs(run.signals["S"])[outside] - envelope[outside])) if outside.any() else 0.0
+    # The first line of eq. (29), with the measured observer error: outside the layer (sat = sgn there)
+    # d|S|/dt = -A^-1 (k - sgn(S)(m11^ tau_tilde2 - D2 tau_tilde1)) <= -A^-1 (k - |m11^ tau_tilde2 - D2 tau_tilde1|),
+    # k = gamma + m11^ d2 + D2 d1 (26) computed here from the gains, not taken from the law. Eq. (29) is an
+    # identity for any plant once tau_d is the true lumped disturbance (8), so this envelope holds on every run
+    # and is nearly tight where tau_tilde ~ 0: a law whose effective gain falls short of k breaks it.
+    cos_b = np.cos(run.signals["theta_b"])
+    D2 = k.m11 + k.m12 * cos_b
+    gain = gains.gamma + k.m11 * gains.d2 + D2 * gains.d1
+    slack = np.abs(k.m11 * run.signals["tau_tilde2"] - D2 * run.signals["tau_tilde1"])
+    rate = (gain - slack) / A
+    tight = abs(S0) - np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(run.t))])
+    tight_excess = float(np.max(np.abs(run.signals["S"])[outside] - tight[outside])) if outside.any() else 0.0
     t_reach = float(events[0]) if events else None
     return {
         "case": name,
@@ -367,6 +382,8 @@ def _reaching_case(
         # The share of the reduction |S(0)| - target that eq. (29) guarantees by t_r (< 1: faster than guaranteed).
         "guaranteed_share_at_t_reach": float(decrease[-1] / (abs(S0) - target)) if abs(S0) > target else None,
         "max_abs_S_above_path_envelope": path_excess,
+        "max_abs_S_above_tight_envelope": tight_excess,
+        "t_end": float(run.t[-1]),
         "assumption1_held": bool(tilde[:, 0].max() <= gains.d1 and tilde[:, 1].max() <= gains.d2),
         "sup_abs_tau_tilde": [float(tilde[:, 0].max()), float(tilde[:, 1].max())],
         "_S": run.signals["S"],
@@ -440,13 +457,22 @@ def claim_reaching_time(cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS)
     """
     records = [{k: v for k, v in c.items() if not k.startswith("_")} for c in cases]
     counted = [c for c in records if c["starts_outside_layer"] and c["assumption1_held"]]
-    tol = 1e-6  # of |S|: the integration's tolerance, not slack in the bound
+
+    def tol(c: dict) -> float:
+        # Of |S|: the trapezoid rule on the 10 ms grid of a smooth rate errs by far less than 1e-3 |S(0)|; the
+        # defects the envelopes are there to catch (a gain short of k, a wrong sign) move |S| by a share of |S(0)|.
+        return 1e-3 * abs(c["S0"])
 
     def broken(c: dict) -> bool:
-        return not c["reached"] or c["t_reach"] > c["bound"] or c["max_abs_S_above_path_envelope"] > tol
+        late = not c["reached"] or c["t_reach"] > c["bound"]
+        return late or c["max_abs_S_above_path_envelope"] > tol(c) or c["max_abs_S_above_tight_envelope"] > tol(c)
 
-    bad = [c for c in counted if broken(c)]
-    also = [c for c in records if c not in counted and broken(c)]  # outside the theorem's premises
+    def tight_broken(c: dict) -> bool:
+        return c["starts_outside_layer"] and c["max_abs_S_above_tight_envelope"] > tol(c)
+
+    # The paper's bounds need Assumption 1 (counted runs); the tight envelope holds on every run.
+    bad = [c for c in counted if broken(c)] + [c for c in records if c not in counted and tight_broken(c)]
+    also = [c for c in records if c not in counted and broken(c) and not tight_broken(c)]  # outside the premises
     ratios = [c["ratio_to_bound"] for c in counted if c["ratio_to_bound"] is not None]
     shares = [c["guaranteed_share_at_t_reach"] for c in counted if c["guaranteed_share_at_t_reach"] is not None]
 
@@ -456,7 +482,8 @@ def claim_reaching_time(cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS)
     return Claim(
         id="reaching_time",
         statement="From |S(0)| > phi the surface's layer is reached in finite time, within eq. (29)'s bounds: "
-        "|S(t)| <= |S(0)| - gamma int A^-1 dt along the run, and t_r <= A_max (|S(0)| - phi) / gamma "
+        "|S(t)| <= |S(0)| - int A^-1 (k - |m11^ tau_tilde2 - D2 tau_tilde1|) dt with the measured observer error "
+        "(every run), |S(t)| <= |S(0)| - gamma int A^-1 dt, and t_r <= A_max (|S(0)| - phi) / gamma "
         "(|S| = phi with sat; S = 0 with sgn)",
         equation="(29), Theorem 2",
         verdict=HOLDS if not bad else FAILS,
@@ -481,9 +508,10 @@ def claim_reaching_time(cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS)
                 f"{len(counted)} of {len(records)} runs",
             ),
             Premise(
-                "every run lasts longer than its bound",
-                all(c["horizon"] >= c["bound"] for c in records),
-                f"longest bound {max(c['bound'] for c in records):.3g} s",
+                "every run reaches the layer or lasts longer than its bound",
+                all(c["reached"] or c["t_end"] >= c["bound"] for c in records),
+                f"longest bound {max(c['bound'] for c in records):.3g} s, shortest unreached run "
+                f"{min((c['t_end'] for c in records if not c['reached']), default=float('inf')):.3g} s",
             ),
         ],
     )
@@ -525,80 +553,138 @@ def sgn_surface_evidence(gains: TsmcNdoGains = TSMC_NDO_GAINS, step: float = 1e-
     }
 
 
+def assumption1_run(t_end: float = 10.0, tau_ex: float = 40.0, gains: TsmcNdoGains = TSMC_NDO_GAINS) -> Run:
+    """A run under Theorem 2's own premises: nominal = true frictionless plant, constant ``tau_ex``.
+
+    Then ``tau_d = (tau_ex, 0)`` is constant (eq. 7). The estimate starts ``0.9 d1`` off, inside Assumption 1,
+    and the observer's error only decays from there, so Assumption 1 holds along the run; the error pushes
+    ``S`` inside the layer, which a law short of its gain, or with the wrong layer width, lets out. From the
+    paper's ``theta_b(0)``, with the cubic (32)-(33).
+
+    Parameters
+    ----------
+    t_end : float, optional
+        End time [s].
+    tau_ex : float, optional
+        The constant external torque [N.m].
+    gains : TsmcNdoGains, optional
+        The controller (the tests plant defects here).
+
+    Returns
+    -------
+    Run
+        The run, with the true disturbance along it.
+    """
+    x0 = PAPER_INITIAL_STATE
+    loop = ClosedLoop(NOMINAL, NOMINAL, gains, (tau_ex, 0.0, math.pi / 2), cubic_coefficients(x0[2], x0[3], gains.Tf))
+    t = np.linspace(0.0, t_end, round(t_end / 1e-3) + 1)
+    y, _, _ = loop.integrate(loop.initial(x0, (tau_ex - 0.9 * gains.d1, 0.0)), t)
+    return with_disturbance(loop, t[: y.shape[0]], y)
+
+
+def _ultimate_bound(run: Run, gains: TsmcNdoGains) -> dict:
+    """The ultimate-boundedness property on one run, and the premises Theorem 2 needs for it, measured."""
+    s, t = run.signals, run.t
+    layer = gains.phi / gains.c
+    after = t > gains.Tf
+    tilde = np.abs(np.column_stack([s["tau_tilde1"], s["tau_tilde2"]]))
+    out = {
+        "horizon_s": float(t[-1]),
+        "max_abs_S": float(np.abs(s["S"]).max()),
+        "max_abs_theta_b_minus_v": float(np.abs(s["theta_b"] - s["v"]).max()),
+        # A run that ends before Tf (it fell: the integration stops there) has no "after Tf" to bound.
+        "max_abs_theta_b_after_Tf": float(np.abs(s["theta_b"][after]).max()) if after.any() else None,
+        "max_abs_theta_b_after_5s": float(np.abs(s["theta_b"][t >= 5.0]).max()) if (t >= 5.0).any() else None,
+        "sup_abs_tau_tilde": [float(tilde[:, 0].max()), float(tilde[:, 1].max())],
+        "past_Tf": bool(after.any()),
+        "balanced": bool(np.abs(s["theta_b"]).max() < FALL_ANGLE),
+        "assumption1_held": bool(tilde[:, 0].max() <= gains.d1 and tilde[:, 1].max() <= gains.d2),
+    }
+    # The property itself, all measured: S starts in the layer (S(0) = 0 by the cubic) and stays there, and
+    # then |theta_b - v| <= phi/c (S = e' + c e with e(0) = 0) and |theta_b| <= phi/c after Tf (v = 0 there).
+    out["layer_kept"] = out["max_abs_S"] <= gains.phi
+    out["bound_met"] = bool(
+        out["layer_kept"]
+        and out["max_abs_theta_b_minus_v"] <= layer
+        and (out["max_abs_theta_b_after_Tf"] is not None and out["max_abs_theta_b_after_Tf"] <= layer)
+    )
+    out["premises_met"] = out["past_Tf"] and out["balanced"] and out["assumption1_held"]
+    return out
+
+
 def claim_finite_time_convergence(
-    paper: Run, gains: TsmcNdoGains = TSMC_NDO_GAINS, sgn_evidence: dict | None = None
+    paper: Run, gains: TsmcNdoGains = TSMC_NDO_GAINS, sgn_evidence: dict | None = None, calm: Run | None = None
 ) -> Claim:
-    """``theta_b = v`` on ``S = 0``, hence ``theta_b = 0`` after ``Tf``; with sat, ``|theta_b - v| <= phi / c``.
+    """What is shown of Theorem 2's convergence with sat(S/phi): ultimate boundedness within ``phi / c``.
+
+    The property (the layer ``|S| <= phi`` kept, ``|theta_b - v| <= phi/c``, ``|theta_b| <= phi/c`` after
+    ``Tf``) is judged on the runs that meet Theorem 2's premises, measured: the run goes past ``Tf``, the
+    loop stays balanced, Assumption 1 holds along it. The paper's own run violates Assumption 1; it is
+    reported, not judged.
 
     Parameters
     ----------
     paper : Run
         The paper's scenario in continuous time.
     gains : TsmcNdoGains, optional
-        ``phi`` and ``c``.
+        ``phi``, ``c``, ``d1``, ``d2`` and ``Tf``.
     sgn_evidence : dict, optional
-        From :func:`sgn_surface_evidence`.
+        From :func:`sgn_surface_evidence`: Theorem 2's finite-time convergence itself, with sgn.
+    calm : Run, optional
+        A run under the premises; default :func:`assumption1_run` with ``gains``.
 
     Returns
     -------
     Claim
         The verdict.
     """
-    s, t = paper.signals, paper.t
-    e = s["theta_b"] - s["v"]
+    calm = assumption1_run(gains=gains) if calm is None else calm
+    runs = {"assumption1_run": _ultimate_bound(calm, gains), "paper": _ultimate_bound(paper, gains)}
+    judged = {name: r for name, r in runs.items() if r["premises_met"]}
+    broken = [name for name, r in judged.items() if not r["bound_met"]]
     layer = gains.phi / gains.c
-    in_layer = bool(np.abs(s["S"]).max() <= gains.phi)
-    after = t > gains.Tf
-    # A run that ends before Tf (it fell: the integration stops there) has no "after Tf" to bound.
-    late_theta = float(np.abs(s["theta_b"][after]).max()) if after.any() else float("nan")
-    tracking = float(np.abs(e).max())
-    exact_zero = late_theta <= 1e-9
-    within = in_layer and tracking <= layer and late_theta <= layer
-    # The property shown is the ultimate bound: it holds where the run stays in the layer within phi/c.
-    verdict = HOLDS if within or exact_zero else FAILS
     return Claim(
         id="finite_time_convergence",
-        statement="Shown: ultimate boundedness, |theta_b - v| <= phi/c and |theta_b| <= phi/c after Tf once |S| <= phi "
-        "is reached and kept (the sat(S/phi) of the paper's simulation). Theorem 2's finite-time convergence "
-        "(theta_b = v on S = 0, hence theta_b = 0 after Tf) needs sgn and Assumption 1: its evidence is below",
-        equation="(23), (32), Theorem 2",
-        verdict=verdict,
+        statement="Shown: ultimate boundedness, |theta_b - v| <= phi/c and |theta_b| <= phi/c after Tf, the "
+        "layer |S| <= phi being kept (the sat(S/phi) of the paper's simulation). Theorem 2's finite-time "
+        "convergence (theta_b = v on S = 0, hence theta_b = 0 after Tf) needs sgn and Assumption 1: its "
+        "evidence is below",
+        equation="(23), (32), (34), Theorem 2",
+        verdict=FAILS if broken else HOLDS,
         domain=(
-            "exactly (theta_b = 0 for t >= Tf) only while S = 0 is kept, i.e. with sgn under Assumption 1"
+            f"the runs that meet Theorem 2's premises ({', '.join(judged) or 'none'}): nominal = true frictionless "
+            f"plant, constant tau_ex, estimate 0.9 d1 off at t = 0; phi/c = {layer:.4g} rad"
             + (
-                f" (sampled sgn with tau_tilde = 0: max |theta_b - v| = {sgn_evidence['max_abs_theta_b_minus_v']:.1e} "
-                "rad, the chattering level of the step)"
+                ". The paper's run violates Assumption 1 (reported, not judged): there max |theta_b| after Tf = "
+                f"{runs['paper']['max_abs_theta_b_after_Tf']:.3e} rad"
+                if not runs["paper"]["premises_met"] and runs["paper"]["max_abs_theta_b_after_Tf"] is not None
+                else ""
+            )
+            + (
+                f". Sampled sgn with tau_tilde = 0: max |theta_b - v| = {sgn_evidence['max_abs_theta_b_minus_v']:.1e}"
+                " rad, the chattering level of the step"
                 if sgn_evidence
                 else ""
             )
-            + "; "
-            f"with sat(S/phi), as in the paper's simulation, |S| <= phi gives |theta_b - v| <= phi/c = {layer:.4g} rad "
-            f"and |theta_b| <= phi/c after Tf: measured max |theta_b| after Tf = {late_theta:.3e} rad, not 0"
         ),
-        examples=1,
+        examples=len(judged),
         evidence={
-            "max_abs_S": float(np.abs(s["S"]).max()),
             "phi": gains.phi,
             "boundary_layer_bound_phi_over_c": layer,
-            "max_abs_theta_b_minus_v": tracking,
-            "max_abs_theta_b_after_Tf": late_theta,
-            "max_abs_theta_b_after_5s": float(np.abs(s["theta_b"][t >= 5.0]).max()) if (t >= 5.0).any() else None,
+            "runs": runs,
             "sgn_under_assumption_1": sgn_evidence,
         },
-        counterexample=None
-        if within or exact_zero
-        else {"max_abs_theta_b_after_Tf": late_theta, "bound": layer, "max_abs_S": float(np.abs(s["S"]).max())},
+        counterexample={"run": broken[0], **runs[broken[0]]} if broken else None,
         premises=[
             Premise(
-                "the run goes on past Tf (it did not fall before)",
-                bool(after.any()),
-                f"the run ends at t = {t[-1]:.3g} s, Tf = {gains.Tf:g} s",
-            ),
-            Premise(
-                "the boundary layer |S| <= phi is reached and kept along the run",
-                in_layer,
-                f"max |S| = {float(np.abs(s['S']).max()):.3g}, phi = {gains.phi:g}",
-            ),
+                "some run goes past Tf, stays balanced and keeps Assumption 1 (Theorem 2's premises)",
+                bool(judged),
+                "; ".join(
+                    f"{name}: past Tf {r['past_Tf']}, balanced {r['balanced']}, "
+                    f"sup |tau_tilde| = {r['sup_abs_tau_tilde'][0]:.3g}, {r['sup_abs_tau_tilde'][1]:.3g}"
+                    for name, r in runs.items()
+                ),
+            )
         ],
     )
 
