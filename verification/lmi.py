@@ -423,7 +423,7 @@ def certificate_premises(cert: Certificate) -> list:
     Parameters
     ----------
     cert : Certificate
-        From :func:`certify`.
+        From :func:`certify`: its solver status, its ``P`` and that ``P``'s exact check.
 
     Returns
     -------

@@ -437,7 +437,7 @@ def markdown_table(mutations: dict) -> list[str]:
     Parameters
     ----------
     mutations : dict
-        From :func:`mutation_run`.
+        ``summary["mutations"]``, as :func:`mutation_run` returns it.
 
     Returns
     -------

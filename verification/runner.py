@@ -251,7 +251,7 @@ def verdict_table(summary: dict) -> str:
     Parameters
     ----------
     summary : dict
-        From :func:`verify`.
+        From :func:`verify`, or its ``summary.json`` read back.
 
     Returns
     -------

@@ -516,12 +516,12 @@ def variables_markdown(path: str | Path) -> str:
     Parameters
     ----------
     path : str or pathlib.Path
-        The FMU; only its ``modelDescription.xml`` is read.
+        As for :func:`variable_rows`, whose rows the table shows, with ``|`` escaped.
 
     Returns
     -------
     str
-        The table, one row per variable in model-description order (:func:`variable_rows`).
+        The table.
     """
     rows = ["| name | causality | variability | start | unit | description |", "|---|---|---|---|---|---|"]
     for name, causality, variability, start, unit, description in variable_rows(path):
