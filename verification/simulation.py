@@ -30,6 +30,8 @@ from mwip.core import (
     external_torque,
     inertia,
     lumped_disturbance,
+    mass_matrix,
+    switching_gain,
 )
 from mwip_cosim.reference.continuous import ClosedLoop
 from mwip_cosim.scenario import PAPER
@@ -357,12 +359,12 @@ def _reaching_case(
     path_excess = float(np.max(np.abs(run.signals["S"])[outside] - envelope[outside])) if outside.any() else 0.0
     # The first line of eq. (29), with the measured observer error: outside the layer (sat = sgn there)
     # d|S|/dt = -A^-1 (k - sgn(S)(m11^ tau_tilde2 - D2 tau_tilde1)) <= -A^-1 (k - |m11^ tau_tilde2 - D2 tau_tilde1|),
-    # k = gamma + m11^ d2 + D2 d1 (26) computed here from the gains, not taken from the law. Eq. (29) is an
-    # identity for any plant once tau_d is the true lumped disturbance (8), so this envelope holds on every run
-    # and is nearly tight where tau_tilde ~ 0: a law whose effective gain falls short of k breaks it.
-    cos_b = np.cos(run.signals["theta_b"])
-    D2 = k.m11 + k.m12 * cos_b
-    gain = gains.gamma + k.m11 * gains.d2 + D2 * gains.d1
+    # k of eq. (26) from the gains (the core's one switching_gain), D2 = M21 of eq. (4). Eq. (29) is an identity
+    # for any plant once tau_d is the true lumped disturbance (8), so this envelope holds on every run and is
+    # nearly tight where tau_tilde ~ 0: a law whose effective gain falls short of k breaks it. What the check
+    # measures independently is |S(t)| along the run, from the plant's true response.
+    D2 = mass_matrix(k, np.cos(run.signals["theta_b"]))[2]
+    gain = switching_gain(k.m11, D2, gains.gamma, gains.d1, gains.d2)
     slack = np.abs(k.m11 * run.signals["tau_tilde2"] - D2 * run.signals["tau_tilde1"])
     rate = (gain - slack) / A
     tight = abs(S0) - np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(run.t))])
