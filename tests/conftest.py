@@ -22,6 +22,11 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.ge
 HERE = Path(__file__).resolve().parent
 
 
+def pytest_collection_modifyitems(config, items):
+    """The ``slow`` tests first (stable otherwise): with ``-n auto`` a long test that starts last sets the wall time."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory) -> Path:
     """Directory with every project FMU, built and validated once per session."""

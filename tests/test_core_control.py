@@ -48,6 +48,13 @@ def test_cubic_boundary_conditions(theta0, omega0, Tf):
     assert fd == pytest.approx(reference_trajectory(t, a, Tf)[2], rel=1e-5, abs=1e-6)
 
 
+@given(theta0=st.floats(-1.5, 1.5), omega0=st.floats(-5, 5), t=st.floats(0, 30))
+def test_cubic_off_with_tf_zero(theta0, omega0, t):
+    """Tf = 0 switches the augmenting function off: v = v' = v'' = 0 from t = 0 on (eq. 33's documented limit)."""
+    a = cubic_coefficients(theta0, omega0, 0.0)
+    assert reference_trajectory(t, a, 0.0) == (0.0, 0.0, 0.0)
+
+
 def test_sat_and_sgn():
     assert [sat(x) for x in (-3.0, -0.5, 0.0, 0.5, 3.0)] == [-1.0, -0.5, 0.0, 0.5, 1.0]
     assert switching(0.02, 0.05) == pytest.approx(0.4)

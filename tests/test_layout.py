@@ -52,6 +52,7 @@ ALLOWED: dict[str, set[str]] = {
     "verification": {
         "mwip.core",
         "mwip_cosim.build",
+        "mwip_cosim.extras",
         "mwip_cosim.master",
         "mwip_cosim.reference",
         "mwip_cosim.files",

@@ -181,5 +181,7 @@ def test_observer_convergence_on_an_uncertified_solve_is_inconclusive_not_a_find
     _inaccurate_final_solve(monkeypatch)
     cert = lmi.certify(lmi.PAPER_X, math.pi)
     assert not cert.certified
-    claim = claim_observer_convergence(cert, Profile("q", max_examples=1, simulations=1), 1, paper_run(t_end=2.0))
+    claim = claim_observer_convergence(
+        cert, Profile("q", max_examples=1, simulations=1, box_samples=1), 1, paper_run(t_end=2.0)
+    )
     assert claim.verdict == "inconclusive" and "OPTIMAL" in claim.reason

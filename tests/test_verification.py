@@ -19,7 +19,7 @@ from verification.lmi import BAD_X, PAPER_X, certify
 from verification.lyapunov import claim_lyapunov_decrease
 from verification.profiles import PROFILES, Profile
 
-QUICK = Profile("quick", max_examples=150, simulations=2)
+QUICK = Profile("quick", max_examples=150, simulations=2, box_samples=2)
 BOX = UncertaintyBox.default()
 
 

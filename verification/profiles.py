@@ -23,18 +23,22 @@ class Profile:
         Hypothesis examples per property.
     simulations : int
         Random closed-loop simulations per simulation claim.
+    box_samples : int
+        Sobol samples of the box co-simulated through the FMUs (:mod:`verification.fmu_box`).
     """
 
     name: str
     max_examples: int
     simulations: int
+    box_samples: int
 
 
 PROFILES = {
     # For the mutation run (verification.mutants), which repeats the whole verification once per mutant.
-    "quick": Profile("quick", max_examples=150, simulations=2),
-    "ci": Profile("ci", max_examples=400, simulations=4),
-    "thorough": Profile("thorough", max_examples=10_000, simulations=24),
+    "quick": Profile("quick", max_examples=150, simulations=2, box_samples=2),
+    "ci": Profile("ci", max_examples=400, simulations=4, box_samples=16),
+    # 128 of 128: the claim holds on >= 97.7 % of the box with 95 % confidence.
+    "thorough": Profile("thorough", max_examples=10_000, simulations=24, box_samples=128),
 }
 
 

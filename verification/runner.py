@@ -13,6 +13,13 @@ from mwip_cosim.scenario.metrics import sampled_disturbance
 
 from .bounds import claim_a_positive, claim_q_positive
 from .claims import INCONCLUSIVE, Claim
+from .fmu_box import (
+    claim_balance_box,
+    claim_lyapunov_decrease_fmu,
+    claim_reaching_time_fmu,
+    claim_ultimate_boundedness_fmu,
+    run_box,
+)
 from .lmi import claim_observer_lmi
 from .lyapunov import claim_lyapunov_decrease
 from .profiles import select_profile
@@ -41,6 +48,11 @@ CLAIM_IDS = (
     "finite_time_convergence",
     "internal_dynamics",
     "assumption1_paper_scenario",
+    # Through the FMUs, over the box (verification.fmu_box).
+    "lyapunov_decrease_fmu",
+    "reaching_time_fmu",
+    "ultimate_boundedness_fmu",
+    "balance_box",
 )
 
 DEFAULT_OUT = Path("reports") / "verification"
@@ -68,6 +80,7 @@ def verify(
     progress: Callable[[str], None] | None = None,
     mutants: bool = False,
     keep_going: bool = False,
+    workers: int | None = None,
 ) -> dict:
     """Check every claim of :data:`CLAIM_IDS` and write ``summary.json``, ``report.md``, ``report.html``, JUnit XML.
 
@@ -94,6 +107,9 @@ def verify(
         A check that raises gives an ``inconclusive`` verdict, with the exception as its reason, instead
         of stopping the run (the figures are then left out). The mutation run uses it, so that one check
         broken by a planted defect does not hide the verdicts of the others.
+    workers : int, optional
+        Co-simulate the box samples of :mod:`verification.fmu_box` on a dask ``LocalCluster`` of this many
+        workers (the ``sweep`` extra); default in this process, one after the other.
 
     Returns
     -------
@@ -191,6 +207,18 @@ def verify(
         return claim
 
     timed("assumption1_paper_scenario", assumption1)
+    box_records: list[dict] = []
+
+    def box_run() -> list[dict]:
+        if not box_records:
+            say(f"co-simulating {prof.box_samples} Sobol samples of the box through the FMUs ...")
+            box_records.extend(run_box(ensure_fmus(fmus_dir, quiet=True), box, prof, seed, workers=workers))
+        return box_records
+
+    timed("lyapunov_decrease_fmu", lambda: claim_lyapunov_decrease_fmu(box_run()))
+    timed("reaching_time_fmu", lambda: claim_reaching_time_fmu(box_run()))
+    timed("ultimate_boundedness_fmu", lambda: claim_ultimate_boundedness_fmu(box_run()))
+    timed("balance_box", lambda: claim_balance_box(box_run()))
     assert [c.id for c in claims] == list(CLAIM_IDS)
     if not raised and paper is not None:
         figures.update(paper=paper, cosim=cosim, cases=cases, lmi_curve=lmi_result["curve"])

@@ -206,6 +206,17 @@ def cmd_paper(out: str, fmus: str, step: float, stop_time: float, quiet: bool, n
     return 0
 
 
+def _positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1, or one readable line."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"need at least 1, got {value}")
+    return value
+
+
 def _parse_X(items: list[str]) -> list[tuple[float, float, float, float]]:
     out = []
     for item in items:
@@ -229,6 +240,7 @@ def cmd_verify(
     quiet: bool,
     mutants: bool = False,
     keep_going: bool = False,
+    workers: int | None = None,
 ) -> int:
     """``mwip-cosim verify``: a verdict on every claim of the paper (see :func:`verification.verify`).
 
@@ -252,6 +264,8 @@ def cmd_verify(
         Then also run the mutation testing (:mod:`verification.mutants`) and report its table.
     keep_going : bool, optional
         A check that raises gives an inconclusive verdict instead of stopping the run.
+    workers : int, optional
+        Co-simulate the box samples on a dask LocalCluster of this many workers (the ``sweep`` extra).
 
     Returns
     -------
@@ -282,6 +296,7 @@ def cmd_verify(
             progress=bar,
             mutants=mutants,
             keep_going=keep_going,
+            workers=workers,
         )
     print(verdict_table(summary))
     if mutants:
@@ -684,6 +699,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="a check that raises gives an inconclusive verdict (the exception as reason) instead of stopping "
         "the run; each mutant's run uses it",
+    )
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="co-simulate the box samples of the FMU claims on a dask LocalCluster of N workers (needs the "
+        "sweep extra); default: in this process",
     )
     p.set_defaults(execute=cmd_verify)
     return parser

@@ -18,6 +18,10 @@ def cubic_coefficients(theta_b0: float, omega_b0: float, Tf: float) -> Cubic:
     ``a3 = 2 theta_b(0)/Tf^3 + omega_b(0)/Tf^2``, so that ``v(0) = theta_b(0)``,
     ``v'(0) = omega_b(0)`` (hence ``S(0) = 0``) and ``v(Tf) = v'(Tf) = 0``.
 
+    ``Tf = 0`` switches the augmenting function off: ``v = 0``, the plain surface of eq. (23) with a
+    reaching phase from ``S(0) = omega_b(0) + c theta_b(0)`` (what the paper's design avoids; the
+    verification uses it to start outside the boundary layer).
+
     Parameters
     ----------
     theta_b0 : float
@@ -25,13 +29,15 @@ def cubic_coefficients(theta_b0: float, omega_b0: float, Tf: float) -> Cubic:
     omega_b0 : float
         Body angular velocity at the start time [rad/s].
     Tf : float
-        Convergence time [s], > 0.
+        Convergence time [s], > 0; or 0 for no augmenting function.
 
     Returns
     -------
     tuple of float
         ``(a0, a1, a2, a3)``.
     """
+    if Tf == 0.0:
+        return (0.0, 0.0, 0.0, 0.0)
     return (
         theta_b0,
         omega_b0,

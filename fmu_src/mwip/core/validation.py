@@ -184,7 +184,8 @@ def tsmc_ndo_problems(p: Mapping[str, object]) -> list[str]:
     list of str
         One line per problem.
     """
-    problems = _nominal(p) + positive(p, "gamma", "c", "phi", "Tf") + non_negative(p, "d1", "d2")
+    # Tf = 0: no augmenting function (v = 0, eq. 33).
+    problems = _nominal(p) + positive(p, "gamma", "c", "phi") + non_negative(p, "d1", "d2", "Tf")
     gain = non_negative(p, "c1", "c2", "c3", "c4")
     problems += gain
     if not gain:
@@ -210,7 +211,7 @@ def tsmc_problems(p: Mapping[str, object]) -> list[str]:
     list of str
         One line per problem.
     """
-    return _nominal(p) + positive(p, "c", "phi", "Tf") + non_negative(p, "F_ratio", "D", "Gamma")
+    return _nominal(p) + positive(p, "c", "phi") + non_negative(p, "F_ratio", "D", "Gamma", "Tf")
 
 
 def lqr_problems(p: Mapping[str, object]) -> list[str]:

@@ -39,7 +39,7 @@ class TsmcController(ControllerSlave):
                 "D": "Bound D on the disturbance d of eq. (20), Section 4 (ref. [14]) [rad/s2]",
                 "c": "Slope c of the surface S = omega_b + c theta_b - v' - c v, eq. (23), Section 4 [1/s]",
                 "phi": "Boundary-layer width phi of sat(S/phi), eq. (34), Section 4 [rad/s]",
-                "Tf": "End time Tf of the augmenting cubic v(t), eq. (32) [s]",
+                "Tf": "End time Tf of the augmenting cubic v(t), eq. (32); 0: no augmenting function, v = 0 [s]",
             },
         ),
     )

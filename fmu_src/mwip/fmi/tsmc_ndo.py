@@ -43,7 +43,9 @@ class TsmcNdoController(ControllerSlave):
                 "c3": "Observer gain X[1][0], eq. (15), Table 3 [N.m.s/rad]",
                 "c4": "Observer gain X[1][1], eq. (15), Table 3 [N.m.s/rad]",
                 "phi": "Boundary-layer width phi of sat(S/phi), eq. (34), Table 3 [rad/s]",
-                "Tf": "End time Tf of the augmenting cubic v(t), eq. (32), Table 3 [s]",
+                "Tf": (
+                    "End time Tf of the augmenting cubic v(t), eq. (32), Table 3; 0: no augmenting function, v = 0 [s]"
+                ),
             },
         ),
     )
