@@ -37,6 +37,20 @@ def fmus(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.fixture(scope="session")
+def verified_fmus(tmp_path_factory) -> Path:
+    """``mwip-cosim build --verified`` once: the FMUs, their pages with the verdicts, and ``verification/``.
+
+    The one ``ci``-profile verification of the suite: the tests that read it share the xdist group
+    ``verified``, so that it runs once (``--dist loadgroup``).
+    """
+    from mwip_cosim.cli import main
+
+    out = tmp_path_factory.mktemp("verified") / "fmus"
+    assert main(["build", "--verified", "--out", str(out)]) == 0
+    return out
+
+
 def build_test_slave(out: Path, script: str, class_name: str) -> Path:
     """Build a test slave of ``tests/slaves`` into ``out`` with the project's runtime."""
     from mwip_cosim.build import build_python_fmu

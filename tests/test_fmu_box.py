@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 
 import pytest
 from scipy.stats import binom
@@ -21,6 +23,8 @@ from verification.fmu_box import (
     evaluate_sample,
     run_box,
 )
+from verification.mutants import MUTANTS, prepare
+from verification.mutants import _environment as mutant_environment
 from verification.profiles import Profile
 
 pytestmark = pytest.mark.integration
@@ -63,11 +67,13 @@ def test_the_fmu_claims_hold_on_the_fmus_as_built(records):
     a = [r["A"] for r in records]
     # Run A starts outside the layer (v off), steps there while Assumption 1 holds, and reaches the layer
     # no later than eq. (29)'s envelope, which it follows closely.
-    assert all(x["starts_outside_layer"] and x["intervals_outside_layer_assumption1"] > 1000 for x in a)
-    assert all(0.98 < x["ratio_to_tight_bound"] <= 1.0 for x in a)
-    assert all(x["ratio_to_global_bound"] < 0.2 for x in a)
-    # The FMUs' S follows the plant's motion: the trapezoid of S' from the true plant's acceleration.
-    assert all(x["max_S_change_minus_trapezoid_of_measured_Sdot"] < 1e-5 for x in a)
+    assert all(x["starts_outside_layer"] and x["samples_outside_layer_assumption1"] > 1000 for x in a)
+    assert all(0.95 < x["ratio_to_envelope"] <= 1.0 for x in a)
+    assert all(x["paper_bound_applicable"] and x["ratio_to_global_bound"] < 0.2 for x in a)
+    # Measured against the equations of verification.symbolic: eq. (29) to rounding, the FMUs' S to the
+    # trapezoid rule's third-order error.
+    assert all(x["max_rel_Sdot_vs_eq29"] < 1e-11 for x in a)
+    assert all(x["max_rel_step_vs_trapezoid_of_plant_Sdot"] < 1e-5 for x in a)
 
 
 def test_the_samples_cover_the_box(records):
@@ -86,8 +92,10 @@ def test_the_samples_cover_the_box(records):
         ({"controller.d1": 0.0, "controller.d2": 0.0}, {"lyapunov_decrease_fmu", "reaching_time_fmu"}),
         # The law's layer ten times wider than the phi the claims speak of (eq. 34).
         ({"controller.phi": 0.5}, {"lyapunov_decrease_fmu", "reaching_time_fmu"}),
+        # The law's reaching gain smaller than the one the claims check (eq. 26).
+        ({"controller.gamma": 1.0}, {"lyapunov_decrease_fmu"}),
     ],
-    ids=["gain-short-of-k", "layer-too-wide"],
+    ids=["gain-short-of-k", "layer-too-wide", "gamma-smaller"],
 )
 def test_a_planted_law_defect_in_the_fmus_fails_the_claims(fmus, records, overrides, moved):
     planted = [evaluate_sample(str(fmus), r["sample"], overrides=overrides) for r in records[:1]]
@@ -98,21 +106,24 @@ def test_a_planted_law_defect_in_the_fmus_fails_the_claims(fmus, records, overri
         assert claim.counterexample["sample"] == records[0]["sample"]
 
 
-def test_a_run_that_fell_or_failed_is_not_counted():
-    fell = {
-        "sample": {"sample": 0},
-        "A": {"completed": True, "balanced": False, "message": ""},
-        "B": {"completed": True, "balanced": False, "max_abs_theta_b": 1.6, "abs_theta_b_at_end": 1.6},
-    }
-    fell["B"]["t_fall"] = 1.2
-    failed = {"sample": {"sample": 1}, "error": "CosimError: plant: doStep failed"}
+def test_a_run_the_master_refused_is_not_counted_and_a_fall_in_run_b_fails_balance():
+    refused = {"sample": {"sample": 0}, "A": {"error": "CosimError: invalid parameters"}}
+    refused["B"] = {"completed": True, "balanced": False, "max_abs_theta_b": 1.6, "abs_theta_b_at_end": 1.6}
+    refused["B"].update(t_fall=1.2, message="")
+    failed = {"sample": {"sample": 1}, "A": {"error": "CosimError: no FMU"}, "B": {"error": "CosimError: no FMU"}}
     for fn in CLAIMS[:3]:
-        claim = fn([fell, failed])
+        claim = fn([refused, failed])
         assert claim.verdict == INCONCLUSIVE and "0 of 2" in claim.reason, claim.id
         assert {x["sample"] for x in claim.evidence["not_applicable"]} == {0, 1}
-    balance = claim_balance_box([fell, failed])
+    balance = claim_balance_box([refused, failed])
     assert balance.verdict == FAILS  # a fall is the result the balance claim is about
     assert balance.evidence["box_share"]["applicable"] == 1
+
+
+def test_a_fall_after_the_reaching_fails_ultimate_boundedness(records):
+    fell = json.loads(json.dumps(records[0]))
+    fell["A"]["balanced"], fell["A"]["t_fall"] = False, 15.0
+    assert claim_ultimate_boundedness_fmu([fell]).verdict == FAILS
 
 
 def test_dask_workers_give_the_same_records(fmus, records):
@@ -124,3 +135,25 @@ def test_dask_workers_give_the_same_records(fmus, records):
 def test_tau_ex_of_run_a_is_constant(records):
     params = records[0]["parameters"]["A"]
     assert params["plant.tau_ex_omega"] == 0.0 and params["plant.tau_ex_phase"] == math.pi / 2
+
+
+@pytest.mark.parametrize("mutant_id", ["gamma_negated", "mass_matrix_m21", "dropped_tau_d2", "sat_width"])
+def test_a_defect_planted_in_the_code_the_fmus_run_fails_the_lyapunov_claim(tmp_path, records, mutant_id):
+    """The FMUs built from a mutated copy of mwip.core, checked in a process that imports that copy: the
+    checker's equations (verification.symbolic) are not the core's, so the defect shows as a failure."""
+    mutant = next(m for m in MUTANTS if m.id == mutant_id)
+    env = mutant_environment(prepare(tmp_path, mutant))
+    fmus = tmp_path / "fmus"
+    build = [sys.executable, "-m", "mwip_cosim.cli", "build", "--out", str(fmus)]
+    build += ["--model", "MwipPlant", "--model", "TsmcNdoController"]
+    subprocess.run(build, cwd=tmp_path, env=env, check=True, capture_output=True, timeout=600)
+    script = (
+        "import json, sys\n"
+        "import mwip.core\n"
+        "from verification.fmu_box import claim_lyapunov_decrease_fmu, evaluate_sample\n"
+        "assert sys.argv[3] in mwip.core.__file__, mwip.core.__file__  # the mutated copy, not the repository's\n"
+        "print(claim_lyapunov_decrease_fmu([evaluate_sample(sys.argv[1], json.loads(sys.argv[2]))]).verdict)\n"
+    )
+    args = [sys.executable, "-c", script, str(fmus), json.dumps(records[0]["sample"]), str(tmp_path)]
+    out = subprocess.run(args, cwd=tmp_path, env=env, check=True, capture_output=True, text=True, timeout=600)
+    assert out.stdout.split()[-1] == FAILS, out.stdout

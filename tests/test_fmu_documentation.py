@@ -138,11 +138,9 @@ def test_fmus_with_verdicts_stay_valid(copies):
 
 
 @pytest.mark.slow
-def test_build_verified_embeds_the_verdicts(tmp_path):
-    from mwip_cosim.cli import main
-
-    out = tmp_path / "fmus"
-    assert main(["build", "--verified", "--out", str(out)]) == 0
+@pytest.mark.xdist_group("verified")
+def test_build_verified_embeds_the_verdicts(verified_fmus):
+    out = verified_fmus
     text = page(out / "TsmcNdoController.fmu")
     assert NOT_VERIFIED not in text
     summary = json.loads((out / "verification" / "summary.json").read_text())

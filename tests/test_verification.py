@@ -24,21 +24,18 @@ BOX = UncertaintyBox.default()
 
 
 @pytest.fixture(scope="session")
-def summary(fmus, tmp_path_factory):
-    """One full `verify` run with the ci profile."""
-    from verification import verify
-
-    out = tmp_path_factory.mktemp("verification")
-    result = verify(out, profile="ci", fmus_dir=fmus)
-    return out, result
+def summary(verified_fmus):
+    """The suite's one full verification, profile ci: the one of ``build --verified`` (tests/conftest.py)."""
+    out = verified_fmus / "verification"
+    return out, json.loads((out / "summary.json").read_text())
 
 
 @pytest.mark.integration
 @pytest.mark.slow
+@pytest.mark.xdist_group("verified")
 def test_summary_has_every_claim_with_its_fields(summary):
-    out, result = summary
-    on_disk = json.loads((out / "summary.json").read_text())
-    assert on_disk == json.loads(json.dumps(result))
+    out, on_disk = summary
+    assert on_disk["profile"] == "ci"
     assert set(on_disk) >= {"claims", "profile", "seed", "versions"}
     assert [c["id"] for c in on_disk["claims"]] == list(CLAIM_IDS)
     for c in on_disk["claims"]:
@@ -80,6 +77,7 @@ def test_summary_has_every_claim_with_its_fields(summary):
 
 @pytest.mark.integration
 @pytest.mark.slow
+@pytest.mark.xdist_group("verified")
 def test_theorems_come_out_as_holding(summary):
     """A > 0 is proven, (29) is an algebraic identity under Assumption 1, X = 2000 I has a certificate."""
     verdicts = {c["id"]: c["verdict"] for c in summary[1]["claims"]}
@@ -208,6 +206,7 @@ def test_profiles():
 
 @pytest.mark.integration
 @pytest.mark.slow
+@pytest.mark.xdist_group("verified")
 def test_docs_verdict_table_is_the_computed_one(summary):
     from pathlib import Path
 

@@ -12,11 +12,14 @@ is co-simulated twice by the project's master on the FMU files of the build, the
 - **run B**, *the paper's design*: the sample's body on the true plant of Table 2 (friction included)
   under the paper's controller with its nominal model, ``tau_ex`` of eq. (31), the cubic on.
 
-What is measured comes from the FMUs' outputs alone: ``S`` from ``controller.S``, the state from the
-plant, and the true lumped disturbance from the true plant's acceleration (eq. 4) through eq. (8) at
-the communication points, with the torque the plant held over the step. Nothing is re-typed from
-eq. (29): its right-hand side is evaluated from those measurements and compared with the change of
-``|S|`` the FMUs produced.
+What is measured comes from the FMUs' outputs: ``S`` from ``controller.S``, the state from the plant,
+``u`` and ``tau_d_hat`` from the controller. The checker's equations are those written in
+:mod:`verification.symbolic` (:func:`~verification.symbolic.numeric_model`), not the core the FMUs run:
+the true plant's acceleration (eqs. 4-5) under the held torque gives ``S'`` at both ends of each step
+and the true lumped disturbance (eq. 8); eq. (29)'s right-hand side is evaluated from them. In run A
+(matched, frictionless) the lumped disturbance is ``(tau_ex, 0)`` by eq. (7); computing it through eq. (8)
+from the measured motion is what lets a defect in the plant's or the observer's code show. The
+mismatch between nominal and true models enters run B only.
 
 A claim holds on a sample where the sample meets the claim's premises and the property is true there;
 over ``n`` such samples of which ``k`` hold, the one-sided 95 % Clopper-Pearson lower bound on the share
@@ -31,26 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mwip.core import (
-    FALL_ANGLE,
-    NOMINAL,
-    PAPER_DISTURBANCE,
-    TRUE,
-    TSMC_NDO_GAINS,
-    MwipParams,
-    TsmcNdoGains,
-    accelerations,
-    det_mass_matrix,
-    external_torque,
-    inertia,
-    lumped_disturbance,
-    mass_matrix,
-    switching_gain,
-)
+from mwip.core import FALL_ANGLE, NOMINAL, PAPER_DISTURBANCE, TRUE, TSMC_NDO_GAINS, MwipParams, TsmcNdoGains, inertia
+from mwip_cosim.master import CosimError
 from mwip_cosim.scenario.box import DEFAULT_BOX, UncertaintyBox, draw_samples
 
 from .claims import FAILS, HOLDS, HOLDS_ON_DOMAIN, INCONCLUSIVE, Claim, Premise
 from .profiles import Profile
+from .symbolic import numeric_model
 
 #: Run A's horizon [s]: 1.5 times the reaching time eq. (29) gives at t = 0 with tau_tilde = 0, plus 2 s for
 #: the observer's transient, within these limits (:func:`horizon_a`); the claims check that it was enough.
@@ -59,10 +49,13 @@ HORIZON_B = 10.0
 STEP = 1e-3
 #: The constant ``tau_ex`` of run A [N.m]: the observer's error starts at ``(tau_ex, 0)``.
 TAU_EX_RANGE = (-40.0, 40.0)
-#: Relative tolerance of a step's change of ``|S|`` against eq. (29)'s right-hand side, on top of the held
-#: torque's measured drift (rounding and the trapezoid rule's third-order error are far below it; the defects
-#: the check is there for move the change by a share of itself).
+#: Relative tolerance of a step's change of ``S`` against the trapezoid rule over the plant's ``S'`` at both
+#: ends (its third-order error is about 1e-6 of the step's change here; the defects the check is there for
+#: move the change by a share of itself), and of the envelopes.
 REL_TOL = 1e-3
+#: Relative tolerance of an identity between measured values (S' of the true plant against eq. (29) at the
+#: same instant): rounding only.
+IDENTITY_TOL = 1e-8
 CONFIDENCE = 0.95
 
 
@@ -163,11 +156,12 @@ def horizon_a(parameters: Mapping[str, float], gains: TsmcNdoGains = TSMC_NDO_GA
     float
         The horizon [s], within :data:`HORIZON_A_LIMITS`.
     """
+    eq = numeric_model()
     k_hat = inertia(_nominal_of(parameters))
-    cos_b = math.cos(parameters["plant.theta_b0"])
-    A = det_mass_matrix(k_hat, cos_b)
-    k = switching_gain(k_hat.m11, mass_matrix(k_hat, cos_b)[2], gains.gamma, gains.d1, gains.d2)
-    reach = max(abs(gains.c * parameters["plant.theta_b0"]) - gains.phi, 0.0) * A / k
+    tb0 = parameters["plant.theta_b0"]
+    A = float(eq["A"](tb0, k_hat.m11, k_hat.m12, k_hat.m22))
+    k = float(eq["k"](tb0, gains.gamma, gains.d1, gains.d2, k_hat.m11, k_hat.m12))
+    reach = max(abs(gains.c * tb0) - gains.phi, 0.0) * A / k
     lo, hi = HORIZON_A_LIMITS
     return round(min(max(1.5 * reach + 2.0, lo), hi), 3)
 
@@ -182,161 +176,191 @@ def _nominal_of(parameters: Mapping[str, float]) -> MwipParams:
     return NOMINAL.replace(**{k: v for k, v in fields.items() if k in MwipParams.__dataclass_fields__})
 
 
-def _interval_rates(
+def _measure(
     result: Mapping[str, np.ndarray],
     plant: MwipParams,
     nominal: MwipParams,
-    disturbance: tuple[float, float, float],
+    tau_ex: float,
     gains: TsmcNdoGains,
 ) -> dict[str, np.ndarray]:
-    """Eq. (29)'s right-hand sides and the measured ``S'`` at both ends of every communication interval.
+    """What run A's FMUs did, against the equations of :func:`verification.symbolic.numeric_model`.
 
-    Over ``[t_k, t_k+1)`` the plant holds ``u_k`` and the law used ``tau_d_hat_k``. At ``t_k+`` eq. (29) is
-    exact: ``S' = -A^-1 (k sat(S/phi) - (m11^ tau_tilde2 - D2 tau_tilde1))`` with ``tau_tilde = tau_d - tau_d_hat``,
-    ``tau_d`` the true lumped disturbance (eq. 8) from the true plant's acceleration (eq. 4). Within the step
-    the held torque lets ``S'`` drift; the drift is measured, not assumed: ``S'`` at ``t_k+`` and ``t_k+1-``
-    from the true plant's acceleration under ``u_k`` (``S' = theta_b'' + c theta_b'`` with ``v = 0``, run A).
-    At the right end the estimate in force is still ``tau_d_hat_k``.
+    Over ``[t_k, t_k+1)`` the plant holds ``u_k`` and the law used ``tau_d_hat_k``. The true plant's
+    acceleration (eqs. 4-5, true constants) under ``u_k + tau_ex`` gives ``S' = theta_b'' + c theta_b'``
+    (``v = 0`` in run A) at ``t_k+`` and at ``t_k+1-``, and the true lumped disturbance of eq. (8) at
+    ``t_k``; with it, eq. (29)'s right-hand side at ``t_k+``,
+    ``-A^-1 (k sgn(S) - (m11^ tau_tilde2 - D2 tau_tilde1))``, is what ``S'`` must equal there.
     """
+    eq = numeric_model()
     t = result["time"]
     tb, ww, wb = result["plant.theta_b"], result["plant.omega_w"], result["plant.omega_b"]
-    u = result["controller.u"]
+    u, S = result["controller.u"], result["controller.S"]
     hat = np.column_stack([result["controller.tau_d1_hat"], result["controller.tau_d2_hat"]])
-    k, k_hat = inertia(plant), inertia(nominal)
-    n = len(t)
+    k, kh = inertia(plant), inertia(nominal)
 
-    def true_response(i: int, torque: float) -> tuple[float, float, float]:
-        # The true plant's acceleration (eq. 4) at sample i under the torque, and tau_d through eq. (8).
-        aw, ab = accelerations(
-            k, plant.Dw, plant.Db, tb[i], ww[i], wb[i], torque + external_torque(float(t[i]), *disturbance)
-        )
-        return (ab, *lumped_disturbance(k_hat, tb[i], wb[i], aw, ab, torque))
+    def alpha(i: slice, torque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return eq["accelerations"](tb[i], wb[i], ww[i], k.m11, k.m12, k.m22, k.Gb, plant.Dw, plant.Db, torque)
 
-    at_left = np.array([true_response(i, u[i]) for i in range(n - 1)])
-    at_right = np.array([true_response(i + 1, u[i]) for i in range(n - 1)])
-    left, right = at_left[:, 1:] - hat[:-1], at_right[:, 1:] - hat[:-1]
-    cos_b = np.cos(tb)
-    A = det_mass_matrix(k_hat, cos_b)  # A of eq. (17): the nominal model, as in the law
-    D2 = mass_matrix(k_hat, cos_b)[2]
-    gain = switching_gain(k_hat.m11, D2, gains.gamma, gains.d1, gains.d2)
-
-    def rate(tilde: np.ndarray, j: slice) -> np.ndarray:
-        # d|S|/dt = -A^-1 (k - sgn(S)(m11^ tau_tilde2 - D2 tau_tilde1)) outside the layer (eq. 29, first line);
-        # its largest value whatever sgn(S): -A^-1 (k - |m11^ tau_tilde2 - D2 tau_tilde1|).
-        return -(gain[j] - np.abs(k_hat.m11 * tilde[:, 1] - D2[j] * tilde[:, 0])) / A[j]
-
+    left, right = slice(0, len(t) - 1), slice(1, len(t))
+    aw_l, ab_l = alpha(left, u[:-1] + tau_ex)  # eq. (31) with omega = 0, phase pi/2: the constant tau_ex
+    _, ab_r = alpha(right, u[:-1] + tau_ex)
+    tau_d = np.column_stack(eq["lumped"](tb[left], wb[left], aw_l, ab_l, u[:-1], kh.m11, kh.m12, kh.m22, kh.Gb))
+    tilde = tau_d - hat[:-1]
+    A = eq["A"](tb, kh.m11, kh.m12, kh.m22)
+    D2 = eq["D2"](tb[left], kh.m11, kh.m12)
+    gain = eq["k"](tb[left], gains.gamma, gains.d1, gains.d2, kh.m11, kh.m12)
+    X = kh.m11 * tilde[:, 1] - D2 * tilde[:, 0]
+    sgn = np.sign(S[:-1])
     return {
-        "tight_left": rate(left, slice(0, n - 1)),
-        "tight_right": rate(right, slice(1, n)),
-        "gamma_left": -gains.gamma / A[:-1],
-        "gamma_right": -gains.gamma / A[1:],
-        "Sdot_left": at_left[:, 0] + gains.c * wb[:-1],
-        "Sdot_right": at_right[:, 0] + gains.c * wb[1:],
-        "a1_left": (np.abs(left[:, 0]) <= gains.d1) & (np.abs(left[:, 1]) <= gains.d2),
-        "a1_right": (np.abs(right[:, 0]) <= gains.d1) & (np.abs(right[:, 1]) <= gains.d2),
+        "Sdot_left": ab_l + gains.c * wb[:-1],
+        "Sdot_right": ab_r + gains.c * wb[1:],
+        # Eq. (29) at t_k+ outside the layer (sat = sgn): the signed S' and d|S|/dt = sgn(S) S'.
+        "eq29": -(gain * sgn - X) / A[:-1],
+        # Its largest d|S|/dt whatever sgn(S), for the envelope: -A^-1 (k - |m11^ tau_tilde2 - D2 tau_tilde1|).
+        "eq29_abs_rate": -(gain - np.abs(X)) / A[:-1],
+        "gamma_rate": -gains.gamma / A[:-1],
+        "a1": (np.abs(tilde[:, 0]) <= gains.d1) & (np.abs(tilde[:, 1]) <= gains.d2),
         "A": A,
     }
 
 
-def _lyapunov_and_reaching(result: Mapping[str, np.ndarray], rates: dict, gains: TsmcNdoGains, S0: float) -> dict:
-    """Run A's measurements: every interval outside the layer against eq. (29), and the reaching time."""
+def _lyapunov_and_reaching(result: Mapping[str, np.ndarray], m: dict, gains: TsmcNdoGains, A_max: float) -> dict:
+    """Run A's measurements: each step against eq. (29), the FMUs' S against the plant, and the reaching time."""
     t, S = result["time"], result["controller.S"]
     h = np.diff(t)
     aS = np.abs(S)
-    change = np.diff(aS)  # measured: the controller FMU's S at the communication points
-    # Outside the layer at both ends, on one side of S = 0: there sat(S/phi) = sgn(S) and V = S^2/2 is smooth.
-    outside = (aS[:-1] > gains.phi) & (aS[1:] > gains.phi) & (np.sign(S[:-1]) == np.sign(S[1:]))
-    # The held torque's drift of S' over the step, from the true plant at both ends: the sampled loop's
-    # departure from eq. (29), which holds at t_k+ (first order in h; 0.1-0.3 % of the step's change here).
-    zoh = 0.5 * h * np.abs(rates["Sdot_right"] - rates["Sdot_left"])
-    tight = h * rates["tight_left"]
-    gamma = h * rates["gamma_left"]
-    tight_excess = np.where(outside, change - tight - zoh - REL_TOL * np.abs(tight), -np.inf)
-    a1 = rates["a1_left"]
-    gamma_excess = np.where(outside & a1, change - gamma - zoh - REL_TOL * np.abs(gamma), -np.inf)
-    # The FMUs' S against the plant's motion: the trapezoid of the measured S' over each step.
-    consistency = np.abs(np.diff(S) - 0.5 * h * (rates["Sdot_left"] + rates["Sdot_right"]))
-    # Theorem 2's setting from t1 on: Assumption 1 holds at every sample from t1 until the layer is reached.
+    sgn = np.sign(S[:-1])
+    Sdot_l, Sdot_r = m["Sdot_left"], m["Sdot_right"]
+    # (i) The FMUs' S against the true plant's motion, every step: the trapezoid of S' at both ends
+    # (third-order in h; the held torque makes S' drift over the step, the trapezoid follows it).
+    step_scale = 0.5 * h * (np.abs(Sdot_l) + np.abs(Sdot_r)) + 1e-12
+    consistency = np.abs(np.diff(S) - 0.5 * h * (Sdot_l + Sdot_r)) / step_scale
+    # (ii) Outside the layer at t_k: S' of the true plant there against eq. (29)'s right-hand side, both
+    # measured, to rounding (an identity when plant, law and equations agree).
+    outside = aS[:-1] > gains.phi
+    scale = np.abs(m["eq29"]) + np.abs(Sdot_l) + 1e-12
+    eq29_error = np.where(outside, np.abs(Sdot_l - m["eq29"]) / scale, 0.0)
+    # (iii) Where Assumption 1 holds there too: V' = S S' <= -gamma A^-1 |S|, i.e. sgn(S) S' <= -gamma / A.
+    a1 = m["a1"]
+    gamma_margin = np.where(outside & a1, sgn * Sdot_l - m["gamma_rate"], -np.inf)
+    judged = outside & a1
+    out: dict = {
+        "S0": float(S[0]),
+        "starts_outside_layer": bool(aS[0] > gains.phi),
+        "samples_outside_layer": int(outside.sum()),
+        "samples_outside_layer_assumption1": int(judged.sum()),
+        "max_rel_step_vs_trapezoid_of_plant_Sdot": float(consistency.max()),
+        "max_rel_Sdot_vs_eq29": float(eq29_error.max()),
+        # <= 0: V' <= -gamma A^-1 |S| held (A^-1 scale: rad/s2); the largest value over the samples judged.
+        "max_Sdot_above_gamma_bound": float(gamma_margin.max()) if judged.any() else None,
+        "median_decrease_over_gamma_bound": float(np.median((sgn * Sdot_l)[judged] / m["gamma_rate"][judged]))
+        if judged.any()
+        else None,
+    }
     inside = aS <= gains.phi
     i_reach = int(np.argmax(inside)) if inside.any() else None
-    a1_sample = np.concatenate([rates["a1_left"], rates["a1_right"][-1:]])
-    upto = i_reach if i_reach is not None else len(t) - 1
-    failing = np.flatnonzero(~a1_sample[: upto + 1])
-    i1 = int(failing[-1]) + 1 if failing.size else 0
-    m = outside & a1
-    out: dict = {
-        "S0": float(S0),
-        "starts_outside_layer": bool(abs(S0) > gains.phi),
-        "intervals_outside_layer": int(outside.sum()),
-        "intervals_outside_layer_assumption1": int(m.sum()),
-        "max_excess_over_eq29_tight": float(tight_excess.max()) if outside.any() else None,
-        "max_excess_over_gamma_bound": float(gamma_excess.max()) if m.any() else None,
-        "max_S_change_minus_trapezoid_of_measured_Sdot": float(consistency.max()),
-        # How much faster |S| fell than V' <= -gamma A^-1 |S| guarantees (median over the intervals).
-        "median_decrease_over_gamma_bound": float(np.median(change[m] / gamma[m])) if m.any() else None,
-        "t_reach": float(t[i_reach]) if i_reach is not None else None,
-        "t1_assumption1_from": float(t[i1]) if i1 < len(t) else None,
-    }
-    if i1 >= len(t) or (i_reach is not None and i1 >= i_reach) or aS[i1] <= gains.phi:
-        out["reaching_applicable"] = False  # the layer was reached before Assumption 1 held
+    out["t_reach"] = float(t[i_reach]) if i_reach is not None else None
+    if not out["starts_outside_layer"]:
         return out
-    # From t1, eq. (29) bounds the reaching time twice: the tight envelope with the measured tau_tilde (first
-    # line, any tau_tilde) and the paper's gamma envelope (second line, Assumption 1). Each reaches phi at a
-    # time the run itself gives; the run must reach the layer no later.
-    seg = slice(i1, len(t) - 1)
-    trapezoid = 0.5 * h * (rates["tight_left"] + rates["tight_right"])
-    tight_env = aS[i1] + np.concatenate([[0.0], np.cumsum(trapezoid[seg])])
-    gamma_env = aS[i1] + np.concatenate(
-        [[0.0], np.cumsum((0.5 * h * (rates["gamma_left"] + rates["gamma_right"]))[seg])]
-    )
-    t_seg = t[i1:]
-
-    def crossing(env: np.ndarray) -> float | None:
-        hit = np.flatnonzero(env <= gains.phi)
-        return float(t_seg[hit[0]]) if hit.size else None
-
-    T_tight, T_gamma = crossing(tight_env), crossing(gamma_env)
+    # The envelope of eq. (29), from t = 0 and for any tau_tilde: each step's change of |S| is at most
+    # h A^-1 (|m11^ tau_tilde2 - D2 tau_tilde1| - k) plus the held torque's drift of S' over the step.
+    zoh = 0.5 * h * np.abs(Sdot_r - Sdot_l)
+    envelope = aS[0] + np.concatenate([[0.0], np.cumsum(h * m["eq29_abs_rate"] + zoh)])
+    hit = np.flatnonzero(envelope <= gains.phi)
+    T_env = float(t[hit[0]]) if hit.size else None
+    end = i_reach if i_reach is not None else len(t) - 1
     out.update(
-        reaching_applicable=True,
-        S_at_t1=float(aS[i1]),
-        tight_bound_t=T_tight,
-        gamma_bound_t=T_gamma,
-        global_bound_t=float(t[i1] + result["A_max"] * (aS[i1] - gains.phi) / gains.gamma),
-        # The horizon premise: the run lasts until it reached the layer or the tight envelope did.
-        horizon_covers_tight_bound=bool(i_reach is not None or T_tight is not None),
+        envelope_reaches_layer_at=T_env,
+        # The horizon premise: the run lasts until the surface or its envelope reached the layer.
+        horizon_covers_envelope=bool(i_reach is not None or T_env is not None),
+        max_abs_S_above_envelope=float((aS[: end + 1] - envelope[: end + 1] - REL_TOL * aS[0]).max()),
+        reached_by_envelope=bool(i_reach is not None and (T_env is None or t[i_reach] <= T_env + 2 * h[0])),
+        ratio_to_envelope=float(t[i_reach] / T_env) if i_reach is not None and T_env else None,
     )
-    if i_reach is not None:
-        dt = t[i_reach] - t[i1]
-        out["ratio_to_tight_bound"] = dt / (T_tight - t[i1]) if T_tight is not None and T_tight > t[i1] else None
-        out["ratio_to_global_bound"] = dt / (out["global_bound_t"] - t[i1])
-    else:
-        out["ratio_to_tight_bound"] = None
-        out["ratio_to_global_bound"] = None
-    envelope_excess = aS[i1 : upto + 1] - tight_env[: upto + 1 - i1] - REL_TOL * aS[i1]
-    out["max_abs_S_above_tight_envelope"] = float(envelope_excess.max())
-    out["reaching_in_time"] = bool(
-        i_reach is not None and (T_tight is None or t[i_reach] <= T_tight + 2 * (t[1] - t[0]))
+    # The paper's bounds need Assumption 1: from t1, the first sample after which it holds at every sample
+    # until the reaching, A_max (|S(t1)| - phi) / gamma (and the gamma envelope it comes from).
+    bad = np.flatnonzero(~a1[:end])
+    i1 = int(bad[-1]) + 1 if bad.size else 0
+    if i_reach is None or i1 >= i_reach or aS[i1] <= gains.phi:
+        out["paper_bound_applicable"] = False
+        return out
+    global_bound = A_max * (aS[i1] - gains.phi) / gains.gamma
+    gamma_env = aS[i1] + np.concatenate([[0.0], np.cumsum((h * m["gamma_rate"])[i1:])])
+    gamma_hit = np.flatnonzero(gamma_env <= gains.phi)
+    out.update(
+        paper_bound_applicable=True,
+        t1_assumption1_from=float(t[i1]),
+        S_at_t1=float(aS[i1]),
+        global_bound_s=float(global_bound),
+        gamma_envelope_reaches_layer_at=float(t[i1:][gamma_hit[0]]) if gamma_hit.size else None,
+        ratio_to_global_bound=float((t[i_reach] - t[i1]) / global_bound),
+        within_global_bound=bool(t[i_reach] - t[i1] <= global_bound),
     )
     return out
 
 
-def _ultimate(result: Mapping[str, np.ndarray], gains: TsmcNdoGains, t_reach: float | None) -> dict:
+def _ultimate(result: Mapping[str, np.ndarray], m: dict, gains: TsmcNdoGains, t_reach: float | None) -> dict:
     """After the layer is reached: |S| <= phi kept, |theta_b| <= phi/c + its decay at rate c from the reaching."""
     t, S, tb = result["time"], result["controller.S"], result["plant.theta_b"]
     if t_reach is None:
-        return {"ultimate_applicable": False}
+        return {"ultimate_applicable": False, "why": "the run never reached the layer"}
     after = t >= t_reach
+    # Theorem 2 keeps the layer under Assumption 1: it must hold at every sample after the reaching.
+    a1_after = bool(m["a1"][after[:-1]].all())
     layer = gains.phi / gains.c
     tb_r = abs(float(tb[after][0]))
     # S = theta_b' + c theta_b in the layer (v = 0): |theta_b(t)| <= phi/c + (|theta_b(t_r)| - phi/c)+ e^-c(t-t_r).
     envelope = layer + max(tb_r - layer, 0.0) * np.exp(-gains.c * (t[after] - t_reach))
     return {
-        "ultimate_applicable": True,
+        "ultimate_applicable": a1_after,
+        "why": "" if a1_after else "Assumption 1 fails after the reaching",
         "layer_kept_after_reaching": bool(np.abs(S[after]).max() <= gains.phi * (1 + REL_TOL)),
         "max_abs_S_after_reaching": float(np.abs(S[after]).max()),
         "max_theta_b_over_envelope": float((np.abs(tb[after]) / envelope).max()),
         "abs_theta_b_at_end": float(abs(tb[-1])),
         "phi_over_c": layer,
+    }
+
+
+def _run_a(fmus_dir: str, parameters: Mapping[str, float], tau_ex: float, gains: TsmcNdoGains) -> dict:
+    from mwip_cosim.scenario import simulate_closed_loop
+
+    horizon = horizon_a(parameters, gains)
+    a = simulate_closed_loop(fmus_dir, "tsmc-ndo", stop_time=horizon, step=STEP, parameters=parameters)
+    fallen = np.asarray(a["plant.fallen"]).astype(bool)
+    # Up to the fall (or the end): a run that fell is judged on what it did while upright.
+    n = int(np.argmax(fallen)) if fallen.any() else len(a["time"])
+    rec: dict = {
+        "completed": bool(a.completed),
+        "balanced": not fallen.any(),
+        "t_fall": float(a["time"][n]) if fallen.any() else None,
+        "message": a.message or "",
+        "horizon_s": horizon,
+    }
+    if n < 3:
+        return rec
+    cols = {name: np.asarray(a[name])[:n] for name in (*a.names, "time")}
+    nominal = _nominal_of(parameters)
+    m = _measure(cols, _plant_of(parameters, TRUE), nominal, tau_ex, gains)
+    kh = inertia(nominal)
+    rec.update(_lyapunov_and_reaching(cols, m, gains, A_max=kh.m11 * kh.m22))  # A of (17) is largest at cos = 0
+    rec.update(_ultimate(cols, m, gains, rec["t_reach"]))
+    return rec
+
+
+def _run_b(fmus_dir: str, parameters: Mapping[str, float]) -> dict:
+    from mwip_cosim.scenario import simulate_closed_loop
+
+    b = simulate_closed_loop(fmus_dir, "tsmc-ndo", stop_time=HORIZON_B, step=STEP, parameters=parameters)
+    tb = np.asarray(b["plant.theta_b"])
+    fallen = np.asarray(b["plant.fallen"]).astype(bool)
+    return {
+        "completed": bool(b.completed),
+        "balanced": bool(b.completed and not fallen.any()),
+        "max_abs_theta_b": float(np.abs(tb).max()),
+        "abs_theta_b_at_end": float(abs(tb[-1])),
+        "t_fall": float(b["time"][np.argmax(fallen)]) if fallen.any() else None,
+        "message": b.message or "",
     }
 
 
@@ -363,44 +387,19 @@ def evaluate_sample(
     Returns
     -------
     dict
-        The sample, ``A`` (Lyapunov, reaching and ultimate-bound measurements) and ``B`` (balance).
+        The sample, the parameters of each run, ``A`` (Lyapunov, reaching and ultimate-bound measurements)
+        and ``B`` (balance); a run the master refused has ``error`` in place of its measurements.
     """
-    from mwip_cosim.scenario import simulate_closed_loop
-
     parameters = {run: {**values, **(overrides or {})} for run, values in run_parameters(sample).items()}
     record: dict = {"sample": dict(sample), "parameters": parameters}
-    try:
-        horizon = horizon_a(parameters["A"], gains)
-        a = simulate_closed_loop(fmus_dir, "tsmc-ndo", stop_time=horizon, step=STEP, parameters=parameters["A"])
-        cols = {name: a[name] for name in (*a.names, "time")}
-        plant, nominal = _plant_of(parameters["A"], TRUE), _nominal_of(parameters["A"])
-        k_hat = inertia(nominal)
-        cols["A_max"] = k_hat.m11 * k_hat.m22  # A = det M of eq. (17) is largest at cos(theta_b) = 0
-        fallen = bool(np.asarray(a["plant.fallen"]).astype(bool).any())
-        A_rec: dict = {
-            "completed": bool(a.completed),
-            "balanced": not fallen,
-            "message": a.message or "",
-            "horizon_s": horizon,
-        }
-        if a.completed and not fallen:
-            rates = _interval_rates(cols, plant, nominal, (float(sample["tau_ex"]), 0.0, math.pi / 2), gains)
-            A_rec.update(_lyapunov_and_reaching(cols, rates, gains, float(a["controller.S"][0])))
-            A_rec.update(_ultimate(cols, gains, A_rec["t_reach"]))
-        record["A"] = A_rec
-        b = simulate_closed_loop(fmus_dir, "tsmc-ndo", stop_time=HORIZON_B, step=STEP, parameters=parameters["B"])
-        tb = np.asarray(b["plant.theta_b"])
-        fallen_b = np.asarray(b["plant.fallen"]).astype(bool)
-        record["B"] = {
-            "completed": bool(b.completed),
-            "balanced": bool(b.completed and not fallen_b.any()),
-            "max_abs_theta_b": float(np.abs(tb).max()),
-            "abs_theta_b_at_end": float(abs(tb[-1])),
-            "t_fall": float(b["time"][np.argmax(fallen_b)]) if fallen_b.any() else None,
-            "message": b.message or "",
-        }
-    except Exception as exc:  # a sample whose run failed is a result, shown with its error
-        record["error"] = f"{type(exc).__name__}: {exc}"
+    for name, run in (
+        ("A", lambda: _run_a(fmus_dir, parameters["A"], float(sample["tau_ex"]), gains)),
+        ("B", lambda: _run_b(fmus_dir, parameters["B"])),
+    ):
+        try:
+            record[name] = run()
+        except CosimError as exc:  # refused by the master (bad parameters, a missing FMU): a result, shown
+            record[name] = {"error": f"CosimError: {exc}"}
     return record
 
 
@@ -533,13 +532,13 @@ def _box_claim(
 
 
 def _run_ok(r: dict, run: str = "A") -> tuple[bool, str]:
-    if "error" in r:
-        return False, r["error"]
     rec = r[run]
-    if not rec["completed"]:
+    if "error" in rec:
+        return False, f"run {run}: {rec['error']}"
+    if not rec["completed"] and rec.get("t_fall") is None:
         return False, f"run {run} stopped: {rec['message']}"
-    if not rec["balanced"]:
-        return False, f"run {run} fell"
+    if "samples_outside_layer" not in rec and run == "A":
+        return False, "run A fell within its first steps"
     return True, ""
 
 
@@ -565,40 +564,49 @@ def claim_lyapunov_decrease_fmu(records: Sequence[dict]) -> Claim:
         ok, why = _run_ok(r)
         if not ok:
             return ok, why
-        if not r["A"]["intervals_outside_layer_assumption1"]:
-            return False, "no step outside the layer while Assumption 1 held"
+        if not r["A"]["samples_outside_layer_assumption1"]:
+            return False, "no sample outside the layer while Assumption 1 held"
         return True, ""
 
     def holds(r: dict) -> bool:
         a = r["A"]
-        return a["max_excess_over_eq29_tight"] <= 0 and a["max_excess_over_gamma_bound"] <= 0
+        return (
+            a["max_rel_step_vs_trapezoid_of_plant_Sdot"] <= REL_TOL
+            and a["max_rel_Sdot_vs_eq29"] <= IDENTITY_TOL
+            and a["max_Sdot_above_gamma_bound"] <= 0
+        )
 
     judged = [r["A"] for r in records if applies(r)[0]]
     return _box_claim(
         "lyapunov_decrease_fmu",
-        "Along the FMUs' closed loop outside the layer |S| > phi: each step's change of |S| (V = S^2/2, S from "
-        "the controller FMU) is within eq. (29)'s right-hand side evaluated with the measured tau_tilde, and "
-        "within V' <= -gamma A^-1 |S| wherever Assumption 1 held (run A: v off, matched model, constant tau_ex)",
+        "Along the FMUs' closed loop (run A: v off, matched model, constant tau_ex), measured with the "
+        "equations of verification.symbolic, not the FMUs' code: the controller FMU's S follows the true "
+        "plant's S' = theta_b'' + c theta_b' (each step within the trapezoid rule); outside the layer "
+        "|S| > phi that S' equals eq. (29)'s right-hand side with the measured tau_tilde; and where "
+        "Assumption 1 held, V' = S S' <= -gamma A^-1 |S|",
         "(27)-(29), Theorem 2",
         records,
         applies,
         holds,
         {
-            "intervals_outside_layer": sum(a["intervals_outside_layer"] for a in judged),
-            "intervals_outside_layer_assumption1": sum(a["intervals_outside_layer_assumption1"] for a in judged),
-            "max_excess_over_eq29_tight": max((a["max_excess_over_eq29_tight"] for a in judged), default=None),
-            "max_excess_over_gamma_bound": max((a["max_excess_over_gamma_bound"] for a in judged), default=None),
+            "samples_outside_layer": sum(a["samples_outside_layer"] for a in judged),
+            "samples_outside_layer_assumption1": sum(a["samples_outside_layer_assumption1"] for a in judged),
+            "max_rel_step_vs_trapezoid_of_plant_Sdot": max(
+                (a["max_rel_step_vs_trapezoid_of_plant_Sdot"] for a in judged), default=None
+            ),
+            "max_rel_Sdot_vs_eq29": max((a["max_rel_Sdot_vs_eq29"] for a in judged), default=None),
+            "max_Sdot_above_gamma_bound": max((a["max_Sdot_above_gamma_bound"] for a in judged), default=None),
             "decrease_over_gamma_bound": _spread(
                 [a["median_decrease_over_gamma_bound"] for a in judged if a["median_decrease_over_gamma_bound"]]
             ),
-            "relative_tolerance": REL_TOL,
+            "tolerances": {"step_vs_trapezoid": REL_TOL, "Sdot_vs_eq29": IDENTITY_TOL},
         },
-        "some sample's run A stays balanced and steps outside the layer while Assumption 1 holds",
+        "some sample's run A steps outside the layer while Assumption 1 holds",
     )
 
 
 def claim_reaching_time_fmu(records: Sequence[dict]) -> Claim:
-    """The surface reaches the layer no later than eq. (29)'s envelope, through the FMUs, from ``t1`` on.
+    """The surface reaches the layer no later than eq. (29)'s envelope, through the FMUs.
 
     Parameters
     ----------
@@ -618,37 +626,35 @@ def claim_reaching_time_fmu(records: Sequence[dict]) -> Claim:
         a = r["A"]
         if not a["starts_outside_layer"]:
             return False, f"S(0) = {a['S0']:.3g} starts inside the layer"
-        if not a.get("reaching_applicable"):
-            return False, "the layer was reached before Assumption 1 held"
-        if not a["horizon_covers_tight_bound"]:
+        if not a["horizon_covers_envelope"]:
             return False, f"the {a['horizon_s']:g} s run ends before the surface or its eq. (29) envelope reach phi"
         return True, ""
 
     def holds(r: dict) -> bool:
         a = r["A"]
-        return a["reaching_in_time"] and a["max_abs_S_above_tight_envelope"] <= 0
+        paper = not a.get("paper_bound_applicable") or a["within_global_bound"]
+        return a["reached_by_envelope"] and a["max_abs_S_above_envelope"] <= 0 and paper
 
     judged = [r["A"] for r in records if applies(r)[0]]
+    with_paper = [a for a in judged if a.get("paper_bound_applicable")]
     return _box_claim(
         "reaching_time_fmu",
-        "From the time t1 when Assumption 1 holds on, the FMUs' |S| stays below eq. (29)'s envelope "
-        "|S(t1)| - int A^-1 (k - |m11^ tau_tilde2 - D2 tau_tilde1|) dt and reaches the layer |S| <= phi no later "
-        "than it; the gamma bound int gamma A^-1 and the global A_max (|S(t1)| - phi) / gamma are reported "
-        "(run A: the augmenting function off, so S(0) = c theta_b(0))",
+        "From S(0) = c theta_b(0) outside the layer (run A: the augmenting function off), the FMUs' |S| stays "
+        "below eq. (29)'s envelope |S(0)| + int A^-1 (|m11^ tau_tilde2 - D2 tau_tilde1| - k) dt (any tau_tilde, "
+        "with the held torque's measured drift) and reaches the layer |S| <= phi no later than it; where "
+        "Assumption 1 holds from a t1 to the reaching, also within Theorem 2's A_max (|S(t1)| - phi) / gamma",
         "(26)-(29), Theorem 2",
         records,
         applies,
         holds,
         {
-            "ratio_to_tight_bound": _spread([a["ratio_to_tight_bound"] for a in judged if a["ratio_to_tight_bound"]]),
-            "ratio_to_global_bound": _spread(
-                [a["ratio_to_global_bound"] for a in judged if a["ratio_to_global_bound"]]
-            ),
+            "ratio_to_envelope": _spread([a["ratio_to_envelope"] for a in judged if a["ratio_to_envelope"]]),
+            "ratio_to_global_bound": _spread([a["ratio_to_global_bound"] for a in with_paper]),
+            "samples_with_assumption1_before_reaching": len(with_paper),
             "t_reach": _spread([a["t_reach"] for a in judged if a["t_reach"] is not None]),
             "horizon_s": _spread([a["horizon_s"] for a in judged]),
         },
-        "some sample starts outside the layer, keeps Assumption 1 from t1 to the reaching, and its run covers "
-        "the envelope",
+        "some sample starts outside the layer and its run covers the envelope",
     )
 
 
@@ -673,21 +679,20 @@ def claim_ultimate_boundedness_fmu(records: Sequence[dict], gains: TsmcNdoGains 
         if not ok:
             return ok, why
         a = r["A"]
-        if a.get("reaching_applicable") is False and a["t_reach"] is None:
-            return False, "Assumption 1 never held"
         if not a.get("ultimate_applicable"):
-            return False, "the run never reached the layer"
+            return False, a.get("why", "")
         return True, ""
 
     def holds(r: dict) -> bool:
         a = r["A"]
-        return a["layer_kept_after_reaching"] and a["max_theta_b_over_envelope"] <= 1 + REL_TOL
+        return a["balanced"] and a["layer_kept_after_reaching"] and a["max_theta_b_over_envelope"] <= 1 + REL_TOL
 
     judged = [r["A"] for r in records if applies(r)[0]]
     return _box_claim(
         "ultimate_boundedness_fmu",
-        "After the FMUs' loop reaches the layer it stays there, |S| <= phi, and |theta_b| <= phi/c + "
-        "(|theta_b(t_r)| - phi/c) e^(-c (t - t_r)): ultimate boundedness within phi/c (run A, v = 0)",
+        "After the FMUs' loop reaches the layer, with Assumption 1 holding from then on, it stays upright and in "
+        "the layer, |S| <= phi, and |theta_b| <= phi/c + (|theta_b(t_r)| - phi/c) e^(-c (t - t_r)): ultimate "
+        "boundedness within phi/c (run A, v = 0)",
         "(23), (34), Theorem 2",
         records,
         applies,
@@ -697,7 +702,7 @@ def claim_ultimate_boundedness_fmu(records: Sequence[dict], gains: TsmcNdoGains 
             "max_theta_b_over_envelope": max((a["max_theta_b_over_envelope"] for a in judged), default=None),
             "max_abs_S_after_reaching": max((a["max_abs_S_after_reaching"] for a in judged), default=None),
         },
-        "some sample's run A reaches the layer",
+        "some sample's run A reaches the layer and keeps Assumption 1 after it",
     )
 
 
@@ -715,14 +720,7 @@ def claim_balance_box(records: Sequence[dict]) -> Claim:
         The verdict.
     """
 
-    def applies(r: dict) -> tuple[bool, str]:
-        if "error" in r:
-            return False, r["error"]
-        if not r["B"]["completed"] and r["B"]["t_fall"] is None:
-            return False, f"run B stopped: {r['B']['message']}"
-        return True, ""
-
-    judged = [r["B"] for r in records if applies(r)[0]]
+    judged = [r["B"] for r in records if _run_ok(r, "B")[0]]
     return _box_claim(
         "balance_box",
         f"The paper's TSMC-NDO (nominal model of Table 2, cubic on) keeps the true plant balanced, |theta_b| < "
@@ -730,7 +728,7 @@ def claim_balance_box(records: Sequence[dict]) -> Claim:
         "+-20 deg (run B)",
         "Section 4, (31)",
         records,
-        applies,
+        lambda r: _run_ok(r, "B"),
         lambda r: r["B"]["balanced"],
         {
             "max_abs_theta_b": _spread([b["max_abs_theta_b"] for b in judged]),
@@ -749,6 +747,7 @@ __all__ = [
     "claim_ultimate_boundedness_fmu",
     "clopper_pearson_lower",
     "evaluate_sample",
+    "horizon_a",
     "run_box",
     "run_parameters",
 ]

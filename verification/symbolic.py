@@ -298,6 +298,39 @@ def _build(law_sign_error: bool) -> dict[str, Any]:
     }
 
 
+@lru_cache(maxsize=1)
+def numeric_model() -> dict[str, Any]:
+    """The equations as written in this module, lambdified for numpy: a check of the FMUs that shares no code.
+
+    :mod:`verification.fmu_box` measures what the FMUs do against these, not against :mod:`mwip.core`
+    (the code the FMUs run): a defect planted in the core then shows as a difference. They are tied to the
+    paper's equations by :func:`claim_surface_dynamics_eq29` and to the core by :func:`tie_to_code`.
+
+    Returns
+    -------
+    dict of str to callable
+        ``"accelerations"(theta_b, omega_b, omega_w, m11, m12, m22, Gb, Dw, Db, torque)``: the true plant's
+        ``(theta_w'', theta_b'')``, eqs. (4)-(5). ``"lumped"(theta_b, omega_b, alpha_w, alpha_b, u, m11^,
+        m12^, m22^, Gb^)``: ``tau_d = M^ q'' + N^ - (u, 0)``, eq. (8). ``"A"(theta_b, m11^, m12^, m22^)``,
+        ``"D2"(theta_b, m11^, m12^)``: eqs. (17), (20). ``"k"(theta_b, gamma, d1, d2, m11^, m12^)``: eq. (26).
+    """
+    torque, aw, ab, u = sp.symbols("torque alpha_w alpha_b u", real=True)
+    alpha = _plant(m11, m12, m22, Gb, Dw, Db, torque)
+    _, D2, A = _nominal_terms()
+    cb, sb = sp.cos(thb), sp.sin(thb)
+    Mh = sp.Matrix([[m11h, m12h * cb], [m11h + m12h * cb, m22h + m12h * cb]])
+    Nh = sp.Matrix([-m12h * wb**2 * sb, -Gbh * sb - m12h * wb**2 * sb])
+    tau_d = Mh * sp.Matrix([aw, ab]) + Nh - sp.Matrix([u, 0])
+    k = gamma + m11h * d2 + D2 * d1  # eq. (26), as in _law
+    return {
+        "accelerations": sp.lambdify((thb, wb, ww, m11, m12, m22, Gb, Dw, Db, torque), alpha, "numpy"),
+        "lumped": sp.lambdify((thb, wb, aw, ab, u, m11h, m12h, m22h, Gbh), tuple(tau_d), "numpy"),
+        "A": sp.lambdify((thb, m11h, m12h, m22h), A, "numpy"),
+        "D2": sp.lambdify((thb, m11h, m12h), D2, "numpy"),
+        "k": sp.lambdify((thb, gamma, d1, d2, m11h, m12h), k, "numpy"),
+    }
+
+
 def _relative(a: float, b: float) -> float:
     """``|a - b| / max(|b|, 1)``: relative for large values, absolute near zero (where relative is undefined)."""
     return abs(a - b) / max(abs(b), 1.0)
