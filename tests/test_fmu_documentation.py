@@ -38,7 +38,12 @@ def synthetic_summary(tag: str) -> dict:
         }
         for i, cid in enumerate(CLAIMS)
     ]
-    return {"claims": claims, "profile": "ci", "seed": 7, "box": {"mb": [150.0, 400.0]}, "source_tag": tag}
+    box = {"mb": [150.0, 400.0]}
+    return {"claims": claims, "profile": "ci", "seed": 7, "box": box, "source_tag": tag, "verifier_tag": VERIFIER}
+
+
+#: The verifier tag of the synthetic summaries, passed as the verification "at hand".
+VERIFIER = "abcdefabcdef"
 
 
 def page(fmu: Path) -> str:
@@ -75,7 +80,7 @@ def test_built_fmu_has_a_not_verified_page_with_its_variables(fmus, model):
 
 def test_matching_summary_puts_every_verdict_on_the_tsmc_ndo_page(copies):
     summary = synthetic_summary(fmu_tag(copies / "TsmcNdoController.fmu"))
-    done = embed_verdicts(copies, summary)
+    done = embed_verdicts(copies, summary, verifier_tag=VERIFIER)
     assert done == {"MwipPlant": True, "TsmcNdoController": True, "TsmcController": False, "LqrController": False}
     text = page(copies / "TsmcNdoController.fmu")
     assert NOT_VERIFIED not in text
@@ -97,9 +102,9 @@ def test_matching_summary_puts_every_verdict_on_the_tsmc_ndo_page(copies):
 
 def test_summary_of_other_sources_is_refused(copies):
     fmu = copies / "TsmcNdoController.fmu"
-    assert write_documentation(fmu, synthetic_summary(fmu_tag(fmu))) is True
+    assert write_documentation(fmu, synthetic_summary(fmu_tag(fmu)), verifier_tag=VERIFIER) is True
     stale = synthetic_summary("000000000000")
-    assert embed_verdicts(copies, stale) == dict.fromkeys([s.model for s in FMUS], False)
+    assert embed_verdicts(copies, stale, verifier_tag=VERIFIER) == dict.fromkeys([s.model for s in FMUS], False)
     for spec in FMUS:
         text = page(copies / f"{spec.model}.fmu")
         assert NOT_VERIFIED in text and "<td>A_positive</td>" not in text, spec.model
@@ -107,12 +112,24 @@ def test_summary_of_other_sources_is_refused(copies):
     # A summary without a source tag (written before the rule) is refused too.
     untagged = synthetic_summary("")
     del untagged["source_tag"]
-    assert write_documentation(fmu, untagged) is False
+    assert write_documentation(fmu, untagged, verifier_tag=VERIFIER) is False
+
+
+def test_summary_of_another_verification_is_refused(copies):
+    """The FMU's own sources, judged by other verification code (or with no verifier tag to check): refused."""
+    fmu = copies / "TsmcNdoController.fmu"
+    matching = synthetic_summary(fmu_tag(fmu))
+    assert write_documentation(fmu, matching, verifier_tag=VERIFIER) is True
+    assert write_documentation(fmu, matching, verifier_tag="0123456789ab") is False
+    assert NOT_VERIFIED in page(fmu) and VERIFIER in page(fmu) and "0123456789ab" in page(fmu)
+    assert write_documentation(fmu, matching) is False  # no verifier tag given: nothing to check against
+    older = {k: v for k, v in matching.items() if k != "verifier_tag"}
+    assert write_documentation(fmu, older, verifier_tag=VERIFIER) is False
 
 
 def test_embedding_keeps_every_other_member_byte_identical(fmus, copies):
     summary = synthetic_summary(fmu_tag(copies / "TsmcNdoController.fmu"))
-    embed_verdicts(copies, summary)
+    embed_verdicts(copies, summary, verifier_tag=VERIFIER)
     for spec in FMUS:
         before, after = fmus / f"{spec.model}.fmu", copies / f"{spec.model}.fmu"
         assert members(after) == members(before), spec.model
@@ -125,7 +142,7 @@ def test_embedding_keeps_every_other_member_byte_identical(fmus, copies):
 def test_fmus_with_verdicts_stay_valid(copies):
     from fmpy.validation import validate_fmu
 
-    embed_verdicts(copies, synthetic_summary(fmu_tag(copies / "TsmcNdoController.fmu")))
+    embed_verdicts(copies, synthetic_summary(fmu_tag(copies / "TsmcNdoController.fmu")), verifier_tag=VERIFIER)
     exe = shutil.which("fmutool") or str(Path(sys.executable).parent / "fmutool")
     for spec in FMUS:
         fmu = copies / f"{spec.model}.fmu"
@@ -145,5 +162,8 @@ def test_build_verified_embeds_the_verdicts(verified_fmus):
     assert NOT_VERIFIED not in text
     summary = json.loads((out / "verification" / "summary.json").read_text())
     assert summary["source_tag"] == fmu_tag(out / "TsmcNdoController.fmu")
+    from verification.runner import verifier_tag
+
+    assert summary["verifier_tag"] == verifier_tag()
     for claim in summary["claims"]:
         assert f"<tr><td>{claim['id']}</td><td>{claim['verdict']}</td>" in text

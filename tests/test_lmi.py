@@ -134,13 +134,13 @@ def _inaccurate_final_solve(monkeypatch):
     """Only the final solve (the one with FINAL_MARGIN) reports OPTIMAL_INACCURATE; the bisection is untouched."""
     real = lmi._solve
 
-    def solve(alpha, X, ends, margin):
+    def solve(alpha, X, ends, margin, duals=None):
         scale = float(np.abs(X).max()) * float(np.abs(ends[1]).max())
         if margin < 10 * lmi.BISECTION_MARGIN * scale:
-            return real(alpha, X, ends, margin)
+            return real(alpha, X, ends, margin, duals)
         with monkeypatch.context() as m:
             _inaccurate(m)
-            return real(alpha, X, ends, margin)
+            return real(alpha, X, ends, margin, duals)
 
     monkeypatch.setattr(lmi, "_solve", solve)
 
@@ -185,3 +185,46 @@ def test_observer_convergence_on_an_uncertified_solve_is_inconclusive_not_a_find
         cert, Profile("q", max_examples=1, simulations=1, box_samples=1), 1, paper_run(t_end=2.0)
     )
     assert claim.verdict == "inconclusive" and "OPTIMAL" in claim.reason
+
+
+#: A gain whose L = X M^-1 has eigenvalues with positive real parts on the whole range (alpha_upper > 0), yet
+#: no common P: found by a random search, the solver says INFEASIBLE at alpha = 0.
+NO_COMMON_P = (153.77713897352442, -2105.711859775725, 2789.8064638784144, -590.1826566688951)
+
+
+def _ends(theta_max=math.pi):
+    return [lmi._matrices(NOMINAL, math.cos(theta_max)), lmi._matrices(NOMINAL, 1.0)]
+
+
+def test_infeasible_counts_only_with_its_dual_certificate_proven():
+    cert = certify(NO_COMMON_P, math.pi)
+    assert cert.alpha_upper > 0 and cert.status == cp.INFEASIBLE and not cert.certified
+    assert cert.farkas["passed"] and "proven" in cert.message
+    premises = lmi.certificate_premises(cert)
+    assert [(p.name, p.met) for p in premises] == [(lmi.FARKAS_PREMISE, True)]
+
+
+def test_a_tampered_infeasibility_certificate_fails_the_farkas_check():
+    X = np.array(NO_COMMON_P).reshape(2, 2)
+    ends, margin = _ends(), 1e-3
+    duals: dict = {}
+    assert lmi._solve(0.0, X, ends, margin, duals)[1] == cp.INFEASIBLE
+    assert lmi.farkas_check(NO_COMMON_P, 0.0, ends, margin, duals)["passed"]
+    flipped = {"Z": [-np.asarray(z) for z in duals["Z"]]}  # not PSD
+    assert not lmi.farkas_check(NO_COMMON_P, 0.0, ends, margin, flipped)["passed"]
+    swapped = {"Z": [np.asarray(duals["Z"][0]) * 50.0, np.asarray(duals["Z"][1])]}  # W = -sum F*(Z) no longer PSD
+    assert not lmi.farkas_check(NO_COMMON_P, 0.0, ends, margin, swapped)["passed"]
+    assert not lmi.farkas_check(NO_COMMON_P, 0.0, ends, margin, {})["passed"]
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_no_dual_proves_a_feasible_lmi_infeasible(paper_cert, seed):
+    """Soundness: for the paper's X a P exists, so no Z may pass; random PSD Z of every scale are tried."""
+    rng = np.random.default_rng(seed)
+    zs = []
+    for _ in range(2):
+        B = rng.normal(size=(2, 2)) * 10.0 ** rng.uniform(-6, 6)
+        zs.append(B @ B.T)
+    result = lmi.farkas_check(PAPER_X, 0.0, _ends(), 1e-3, {"Z": zs})
+    assert not result["passed"], result
+    assert result["Z_psd"]  # the Z were PSD: what fails is W = -sum F*(Z) >= 0

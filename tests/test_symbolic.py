@@ -84,3 +84,15 @@ def test_planted_sign_error_in_the_symbolic_law_fails():
     residual = s.build_surface_dynamics(law_sign_error=True)["residual_nominal"]
     A = s.m11h * s.m22h - (s.m12h * sp.cos(s.thb)) ** 2
     assert s._zero(residual - 2 * s.m11h * s.tdh2 / A) == 0
+
+
+def test_a_residual_that_vanishes_only_through_sin2_plus_cos2_is_zero():
+    """sin and cos are independent symbols for speed; a residual zero only modulo sin^2 + cos^2 = 1 is still 0."""
+    th, c = symbolic.thb, symbolic.c
+    assert symbolic._zero(sp.sin(th) ** 2 + sp.cos(th) ** 2 - 1) == 0
+    assert symbolic._zero(c * sp.sin(th) ** 3 + c * sp.sin(th) * sp.cos(th) ** 2 - c * sp.sin(th)) == 0
+    assert symbolic._zero((sp.sin(th) ** 2 - 1) / (1 + c) + sp.cos(th) ** 2 / (1 + c)) == 0
+    # Not zero for every theta_b: kept, and shown non-zero.
+    for expr in (sp.sin(th) - sp.cos(th), sp.sin(th) ** 2 + sp.cos(th) ** 2 - 1 + c * sp.sin(th)):
+        assert symbolic._zero(expr) != 0
+        assert symbolic._nonzero_somewhere(symbolic._zero(expr))

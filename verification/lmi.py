@@ -42,6 +42,11 @@ How a certificate is made (each step guards against one way a solver can mislead
    gets an unmet premise and is ``inconclusive``: a solver's ``P`` that fails
    proves nothing about whether some other ``P`` exists.
 
+4. A solver's ``INFEASIBLE`` is not taken on its word either: its dual
+   certificate is re-checked exactly by :func:`farkas_check` (Farkas' lemma in
+   rational arithmetic). Only a proven infeasibility counts against a gain; an
+   unproven one leaves an unmet premise.
+
 A numpy eigenvalue re-check on a grid of ``theta_b`` is still reported
 (``min_recheck_eigenvalue``), for information only.
 """
@@ -70,6 +75,7 @@ FINAL_MARGIN = 1e-6
 SOLVER_PREMISE = "the SDP solver returned OPTIMAL"
 EXACT_PREMISE = "the returned P is certified exactly on the theta_b range"
 BISECTION_PREMISE = "the bisection found a feasible alpha > 0"
+FARKAS_PREMISE = "the solver's infeasibility certificate passes the exact Farkas check"
 
 
 @dataclass
@@ -102,6 +108,8 @@ class Certificate:
         ``alpha = 0`` solve if that one was not ``OPTIMAL`` ("" if no solve was needed).
     exact : dict
         The result of :func:`exact_check` on the final ``P`` (empty if there was none).
+    farkas : dict
+        The result of :func:`farkas_check` when the ``alpha = 0`` solve said ``INFEASIBLE`` (else empty).
     """
 
     X: tuple[float, float, float, float]
@@ -115,14 +123,21 @@ class Certificate:
     alpha_edge: float = 0.0
     status: str = ""
     exact: dict[str, Any] = field(default_factory=dict)
+    farkas: dict[str, Any] = field(default_factory=dict)
 
 
 def _matrices(nominal: MwipParams, c: float) -> np.ndarray:
     return np.array(mass_matrix(inertia(nominal), c)).reshape(2, 2)
 
 
-def _solve(alpha: float, X: np.ndarray, ends: list[np.ndarray], margin: float) -> tuple[np.ndarray | None, str]:
-    """One SDP at fixed ``alpha``; ``P`` only if the status is ``OPTIMAL`` (else ``None``), and the status."""
+def _solve(
+    alpha: float, X: np.ndarray, ends: list[np.ndarray], margin: float, duals: dict | None = None
+) -> tuple[np.ndarray | None, str]:
+    """One SDP at fixed ``alpha``; ``P`` only if the status is ``OPTIMAL`` (else ``None``), and the status.
+
+    With ``duals`` (a dict), an ``INFEASIBLE`` solve leaves there the solver's certificate of it: ``"W"``
+    for ``P >= I`` and ``"Z"``, one per end, for the LMI (:func:`farkas_check` re-checks them exactly).
+    """
     import cvxpy as cp
 
     P = cp.Variable((2, 2), symmetric=True)
@@ -139,6 +154,9 @@ def _solve(alpha: float, X: np.ndarray, ends: list[np.ndarray], margin: float) -
     except Exception as exc:  # a solver failure is no certificate
         return None, f"solver error: {type(exc).__name__}"
     status = str(problem.status)
+    if duals is not None and status == cp.INFEASIBLE:
+        duals["W"] = constraints[0].dual_value
+        duals["Z"] = [c.dual_value for c in constraints[1:]]
     # Only OPTIMAL counts: OPTIMAL_INACCURATE means the solver stopped outside its tolerances, so the
     # P it returns may violate the LMI by more than they allow.
     if status != cp.OPTIMAL or P.value is None:
@@ -342,6 +360,84 @@ def alpha_upper_bound(X: tuple[float, ...], theta_max: float, nominal: MwipParam
     return worst
 
 
+def farkas_check(
+    X: tuple[float, ...], alpha: float, ends: list[np.ndarray], margin: float, duals: dict
+) -> dict[str, Any]:
+    r"""Re-check a solver's "infeasible" exactly, from its dual certificate (Farkas' lemma for the LMI).
+
+    The problem is: find ``P`` with ``P >= I`` and ``F_i(P) = M_i^T P X + X^T P M_i - 2 alpha M_i^T P M_i
+    >= margin I`` at each end ``M_i``. Its adjoint is ``F_i*(Z) = X Z M_i^T + M_i Z X^T - 2 alpha M_i Z M_i^T``
+    (``tr(F_i(P) Z) = tr(P F_i*(Z))``). If symmetric ``Z_i >= 0`` and ``W = -sum F_i*(Z_i) >= 0`` with
+    ``margin sum tr Z_i + tr W > 0``, any feasible ``P`` would give ``0 = tr(P (sum F_i*(Z_i) + W)) >= margin
+    sum tr Z_i + tr W > 0``: there is none. The solver's ``Z_i`` are made exactly symmetric and rational, ``W``
+    is computed from them exactly (not taken from the solver), and positive semidefiniteness of each 2x2 is
+    decided by its diagonal and determinant, in rational arithmetic. The LMI being homogeneous in ``P``, no
+    ``P`` with ``F_i(P) > 0`` exists either.
+
+    Parameters
+    ----------
+    X : tuple of float
+        Observer gain ``(c1, c2, c3, c4)``.
+    alpha : float
+        The rate of the solve.
+    ends : list of numpy.ndarray
+        The 2x2 matrices ``M`` of the solve.
+    margin : float
+        The solve's margin ``F_i >= margin I``.
+    duals : dict
+        From :func:`_solve`: ``"Z"`` (one per end).
+
+    Returns
+    -------
+    dict
+        ``passed``, ``Z_psd``, ``W_psd``, ``positive`` (``margin sum tr Z + tr W > 0``), ``W`` (as floats).
+    """
+
+    def q(x: float) -> Fraction:
+        return Fraction(float(x))
+
+    def mat(A) -> list[list[Fraction]]:
+        return [[q(A[i][j]) for j in range(2)] for i in range(2)]
+
+    def mul(A, B):
+        return [[A[i][0] * B[0][j] + A[i][1] * B[1][j] for j in range(2)] for i in range(2)]
+
+    def tr(A):
+        return [[A[j][i] for j in range(2)] for i in range(2)]
+
+    def psd(A) -> bool:
+        return A[0][0] >= 0 and A[1][1] >= 0 and A[0][0] * A[1][1] - A[0][1] * A[1][0] >= 0
+
+    zs = duals.get("Z") or []
+    if len(zs) != len(ends) or any(z is None for z in zs):
+        return {"passed": False, "Z_psd": False, "W_psd": False, "positive": False, "W": None}
+    Xq, a, m = mat(np.reshape(X, (2, 2))), q(alpha), q(margin)
+    W = [[Fraction(0)] * 2 for _ in range(2)]
+    Z_psd, traces = True, Fraction(0)
+    for M, Z in zip(ends, zs):
+        Zn = np.asarray(Z, dtype=float)
+        Zs = 0.5 * (Zn + Zn.T)
+        Zq = mat(Zs)
+        Zq[1][0] = Zq[0][1]  # exactly symmetric
+        Z_psd &= psd(Zq)
+        traces += Zq[0][0] + Zq[1][1]
+        Mq = mat(M)
+        XZM = mul(mul(Xq, Zq), tr(Mq))
+        MZM = mul(mul(Mq, Zq), tr(Mq))
+        for i in range(2):
+            for j in range(2):
+                W[i][j] -= XZM[i][j] + XZM[j][i] - 2 * a * MZM[i][j]
+    W_psd = psd(W)
+    positive = m * traces + W[0][0] + W[1][1] > 0
+    return {
+        "passed": bool(Z_psd and W_psd and positive),
+        "Z_psd": bool(Z_psd),
+        "W_psd": bool(W_psd),
+        "positive": bool(positive),
+        "W": [[float(x) for x in row] for row in W],
+    }
+
+
 def certify(
     X: tuple[float, float, float, float],
     theta_max: float = math.pi,
@@ -380,11 +476,16 @@ def certify(
         )
         return cert
     scale = float(np.abs(Xm).max()) * float(np.abs(ends[1]).max())
-    P0, status0 = _solve(0.0, Xm, ends, BISECTION_MARGIN * scale)
+    duals: dict = {}
+    P0, status0 = _solve(0.0, Xm, ends, BISECTION_MARGIN * scale, duals)
     if P0 is None:
-        if status0 != "infeasible":
-            cert.status = status0
+        cert.status = status0
+        if status0 == "infeasible":
+            # The solver's word is not taken: its dual certificate is re-checked exactly (Farkas).
+            cert.farkas = farkas_check(X, 0.0, ends, BISECTION_MARGIN * scale, duals)
         cert.message = f"no certificate: no common P > 0 even for alpha = 0 (solver status {status0})"
+        if cert.farkas.get("passed"):
+            cert.message += "; infeasibility proven: the solver's dual certificate passed the exact Farkas check"
         return cert
     lo, hi = 0.0, upper
     for _ in range(iterations):
@@ -452,11 +553,18 @@ def certificate_premises(cert: Certificate) -> list:
                 detail += f"; the solver's P violates the LMI at theta_b = {cx['theta_b']:.6g}"
             premises.append(Premise(EXACT_PREMISE, bool(ex["passed"]), detail))
         return premises
+    if cert.status == "infeasible":  # a finding against X only once its dual certificate is proven
+        f = cert.farkas
+        detail = (
+            f"{where}: solve at alpha = 0 INFEASIBLE; Farkas check: Z >= 0 {f.get('Z_psd')}, "
+            f"W = -sum F*(Z) >= 0 {f.get('W_psd')}, margin sum tr Z + tr W > 0 {f.get('positive')}"
+        )
+        return [Premise(FARKAS_PREMISE, bool(f.get("passed")), detail)]
     if cert.status:  # the alpha = 0 solve was neither OPTIMAL nor INFEASIBLE
         return [Premise(SOLVER_PREMISE, False, f"{where}: solve at alpha = 0, status {cert.status!r}")]
     if cert.alpha_upper > 0.0 and "no OPTIMAL solve above" in cert.message:
         return [Premise(BISECTION_PREMISE, False, f"{where}: {cert.message}")]
-    # No premise: either the eigenvalue bound alpha_upper <= 0 decided (no solver), or the solver said INFEASIBLE.
+    # No premise: the eigenvalue bound alpha_upper <= 0 decided, without a solver.
     return []
 
 
@@ -465,7 +573,7 @@ PAPER_X = (2000.0, 0.0, 0.0, 2000.0)
 BAD_X = (0.0, 2000.0, 2000.0, 0.0)
 
 
-def claim_observer_lmi(user_X: list[tuple[float, float, float, float]] | None = None) -> tuple:
+def claim_observer_lmi(user_X: list[tuple[float, float, float, float]] | None = None, rate_curve: bool = True) -> tuple:
     """The LMI certificate for the paper's ``X``, for a bad ``X`` that meets (15), and for user-given gains.
 
     The verdict is ``holds`` if the paper's ``X`` is certified on all ``theta_b``, ``holds-on-domain`` if
@@ -479,6 +587,8 @@ def claim_observer_lmi(user_X: list[tuple[float, float, float, float]] | None = 
     ----------
     user_X : list of tuple of float, optional
         More gains to certify.
+    rate_curve : bool, optional
+        Also certify the paper's ``X`` on six growing domains, for the report's plot (else empty).
 
     Returns
     -------
@@ -495,7 +605,7 @@ def claim_observer_lmi(user_X: list[tuple[float, float, float, float]] | None = 
     upright = certify(PAPER_X, math.pi / 2)
     bad = certify(BAD_X, math.pi / 2)
     others = [certify(tuple(X), math.pi) for X in (user_X or [])]
-    curve = [(th, certify(PAPER_X, th).alpha) for th in np.linspace(0.1, math.pi, 6)]
+    curve = [(th, certify(PAPER_X, th).alpha) for th in np.linspace(0.1, math.pi, 6)] if rate_curve else []
 
     def summary(c: Certificate) -> dict:
         return {
@@ -510,6 +620,10 @@ def claim_observer_lmi(user_X: list[tuple[float, float, float, float]] | None = 
             "alpha_upper_bound": c.alpha_upper,
             "numpy_recheck_min_eigenvalue": c.min_recheck_eigenvalue,
             "exact_check": c.exact,
+            "farkas_check": c.farkas,
+            # What a verdict on this X would rest on: an INFEASIBLE counts against X only with a proven
+            # dual certificate, an OPTIMAL P only once exactly checked.
+            "premises": [{"name": p.name, "met": p.met, "detail": p.detail} for p in certificate_premises(c)],
             "message": c.message,
         }
 

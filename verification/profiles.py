@@ -25,17 +25,24 @@ class Profile:
         Random closed-loop simulations per simulation claim.
     box_samples : int
         Sobol samples of the box co-simulated through the FMUs (:mod:`verification.fmu_box`).
+    internal_horizon : float
+        Length of the runs of ``internal_dynamics`` [s]; at least 5 of the wheel's time constants Q/Dw
+        (about 12 s), which the claim checks as a premise.
+    figures : bool
+        Draw the report's figures (and the LMI rate curve they plot); the mutation run does without.
     """
 
     name: str
     max_examples: int
     simulations: int
     box_samples: int
+    internal_horizon: float = 120.0
+    figures: bool = True
 
 
 PROFILES = {
     # For the mutation run (verification.mutants), which repeats the whole verification once per mutant.
-    "quick": Profile("quick", max_examples=150, simulations=2, box_samples=2),
+    "quick": Profile("quick", max_examples=150, simulations=2, box_samples=2, internal_horizon=65.0, figures=False),
     "ci": Profile("ci", max_examples=400, simulations=4, box_samples=16),
     # 128 of 128: the claim holds on >= 97.7 % of the box with 95 % confidence.
     "thorough": Profile("thorough", max_examples=10_000, simulations=24, box_samples=128),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import platform
 import time
 from collections.abc import Callable
@@ -56,6 +57,33 @@ CLAIM_IDS = (
 )
 
 DEFAULT_OUT = Path("reports") / "verification"
+
+
+def verifier_tag() -> str:
+    """Content hash of the code that computes the verdicts: 12 hex digits of SHA-256.
+
+    ``verification/*.py`` and the packages it runs to judge (``mwip_cosim.scenario``,
+    ``mwip_cosim.reference``, ``mwip_cosim.master``). A summary carries it; an FMU page embeds a summary
+    only when it equals the tag of the verification at hand, so verdicts from an older verifier (a check
+    fixed since) are never embedded.
+
+    Returns
+    -------
+    str
+        The tag.
+    """
+    import mwip_cosim
+
+    here = Path(__file__).resolve().parent
+    top = Path(mwip_cosim.__file__).resolve().parent
+    digest = hashlib.sha256()
+    for root, name in ((here, "verification"), *((top / p, p) for p in ("scenario", "reference", "master"))):
+        for path in sorted(root.glob("*.py")):
+            digest.update(f"{name}/{path.name}".encode())
+            digest.update(b"\0")
+            digest.update(path.read_bytes())
+            digest.update(b"\0")
+    return digest.hexdigest()[:12]
 
 
 def _versions() -> dict[str, str]:
@@ -163,7 +191,7 @@ def verify(
     lmi_result: dict = {}
 
     def lmi() -> Claim:
-        claim, cert, curve = claim_observer_lmi(user_X)
+        claim, cert, curve = claim_observer_lmi(user_X, rate_curve=prof.figures)
         lmi_result.update(cert=cert, curve=curve)
         return claim
 
@@ -187,7 +215,8 @@ def verify(
     timed("finite_time_convergence", lambda: claim_finite_time_convergence(paper, sgn_evidence=sgn_surface_evidence()))
 
     def internal() -> Claim:
-        return claim_internal_dynamics(inprocess_run(120.0), inprocess_run(120.0, disturbance=(0.0, 2.0, 0.0)))
+        horizon = prof.internal_horizon
+        return claim_internal_dynamics(inprocess_run(horizon), inprocess_run(horizon, disturbance=(0.0, 2.0, 0.0)))
 
     timed("internal_dynamics", internal)
     cosim: dict = {}
@@ -220,7 +249,7 @@ def verify(
     timed("ultimate_boundedness_fmu", lambda: claim_ultimate_boundedness_fmu(box_run()))
     timed("balance_box", lambda: claim_balance_box(box_run()))
     assert [c.id for c in claims] == list(CLAIM_IDS)
-    if not raised and paper is not None:
+    if prof.figures and not raised and paper is not None:
         figures.update(paper=paper, cosim=cosim, cases=cases, lmi_curve=lmi_result["curve"])
     summary = {
         "claims": [c.to_dict() for c in claims],
@@ -231,6 +260,8 @@ def verify(
         # The hash of the model sources the verdicts were computed from (the FMUs' tag when built from them):
         # an FMU embeds these verdicts only when its own tag is this one.
         "source_tag": source_tag(),
+        # ... and of the verification code that computed them: both must match for an FMU to embed them.
+        "verifier_tag": verifier_tag(),
         "wall_time_s": {k: round(v, 3) for k, v in timing.items()},
     }
     if keep_going:
@@ -292,4 +323,4 @@ def verdict_table(summary: dict) -> str:
     return "\n".join(f"{r[0]:<{widths[0]}}  {r[1]:<{widths[1]}}  {r[2]:>{widths[2]}}  {r[3]}" for r in rows)
 
 
-__all__ = ["CLAIM_IDS", "DEFAULT_OUT", "reproduce_command", "verdict_table", "verify"]
+__all__ = ["CLAIM_IDS", "DEFAULT_OUT", "reproduce_command", "verdict_table", "verifier_tag", "verify"]

@@ -137,8 +137,8 @@ def _paper_form(k: sp.Expr, tilde1: sp.Expr, tilde2: sp.Expr) -> sp.Expr:
 
 # sin(theta_b) and cos(theta_b) as plain symbols: the expressions are then rational functions of
 # independent symbols, which ``cancel`` handles in seconds where ``simplify`` takes minutes. A rational
-# function that is 0 with cos and sin independent is 0 for every theta_b; sin^2 + cos^2 = 1 is not needed
-# by any of the identities below (a non-zero result could in principle still vanish through it).
+# function that is 0 with cos and sin independent is 0 for every theta_b; one that is not is reduced modulo
+# sin^2 + cos^2 - 1 before it counts as non-zero (_zero).
 _COS, _SIN = sp.symbols("cos_theta_b sin_theta_b", real=True)
 _TRIG = {sp.cos(thb): _COS, sp.sin(thb): _SIN}
 _UNTRIG = {_COS: sp.cos(thb), _SIN: sp.sin(thb)}
@@ -152,6 +152,13 @@ def _zero(expr: sp.Expr) -> sp.Expr:
     # The fast test first: the expanded numerator over the common denominator.
     if (sp.expand(numerator) == 0) if not gens else sp.Poly(numerator, *gens).is_zero:
         return sp.S.Zero
+    if _SIN in gens:
+        # Not zero with sin and cos independent; zero for every theta_b only if it vanishes modulo
+        # sin^2 + cos^2 - 1. The remainder a + b sin (a, b free of sin) is zero for every theta_b iff a = b = 0
+        # (theta_b -> -theta_b flips sin alone), so a non-zero remainder proves a non-zero residual.
+        remainder = sp.rem(sp.Poly(numerator, *gens), sp.Poly(_SIN**2 + _COS**2 - 1, *gens), _SIN)
+        if remainder.is_zero:
+            return sp.S.Zero
     return sp.cancel(polynomial_form).subs(_UNTRIG)
 
 

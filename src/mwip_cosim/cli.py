@@ -55,18 +55,19 @@ def cmd_build(out: str, model: list[str] | None = None, verified: bool = False) 
     if not verified:
         return 0
     from verification import verify
-    from verification.runner import CLAIM_IDS, verdict_table
+    from verification.runner import CLAIM_IDS, verdict_table, verifier_tag
 
     # Here, not in mwip_cosim.build: the build may not import the verification (tests/test_layout.py).
     with progress_bar("verify", len(CLAIM_IDS) + 1) as bar:
         summary = verify(Path(out) / "verification", profile="ci", fmus_dir=out, progress=bar)
     print(verdict_table(summary))
-    done = embed_verdicts(out, summary, git=git, quiet=False)
+    done = embed_verdicts(out, summary, git=git, quiet=False, verifier_tag=verifier_tag())
     refused = sorted(m for m, ok in done.items() if not ok and PAGES[m].claims != ())
     if refused:
         print(
-            f"mwip-cosim: error: {', '.join(refused)} refused the verdicts: the sources changed while verifying "
-            f"(summary source_tag {summary.get('source_tag')}); their pages say not verified",
+            f"mwip-cosim: error: {', '.join(refused)} refused the verdicts: the sources or the verification "
+            f"changed while verifying (summary source_tag {summary.get('source_tag')}, verifier_tag "
+            f"{summary.get('verifier_tag')}); their pages say not verified",
             file=sys.stderr,
         )
         return 1

@@ -8,7 +8,9 @@ tables), and the machine verdicts of ``mwip-cosim verify`` on the claims it carr
 
 The rule that keeps verdicts from going stale: a verification summary is embedded only when its
 ``source_tag`` equals the FMU's own (:func:`~mwip_cosim.build.fmus.fmu_tag`), the hash of the sources
-both were made from. Any other summary is refused and the page says "not verified", as it does after a
+both were made from, and its ``verifier_tag`` equals the one the caller expects (the hash of the
+verification code at hand, :func:`verification.runner.verifier_tag`, which this module may not import:
+the CLI passes it). Any other summary is refused and the page says "not verified", as it does after a
 plain build; ``mwip-cosim build --verified`` builds, verifies those FMUs and embeds the result.
 
 Which verdicts go on which page: the TSMC-NDO controller's page carries every claim of the summary
@@ -183,7 +185,9 @@ def _table(header: Iterable[str], rows: Iterable[Iterable[object]]) -> str:
     return "\n".join(out)
 
 
-def _verification_section(spec: PageSpec, tag: str | None, summary: dict | None) -> tuple[str, bool]:
+def _verification_section(
+    spec: PageSpec, tag: str | None, summary: dict | None, verifier: str | None
+) -> tuple[str, bool]:
     """The page's verification section, and whether verdicts were embedded."""
     e = html.escape
     if spec.claims == ():
@@ -203,6 +207,15 @@ def _verification_section(spec: PageSpec, tag: str | None, summary: dict | None)
             "it was refused (stale verdicts are never embedded).</p>",
             False,
         )
+    if verifier is None or summary.get("verifier_tag") != verifier:
+        # The same sources judged by another version of the checks: those verdicts may be ones a fixed check
+        # would no longer give.
+        return (
+            f"<p><strong>{e(NOT_VERIFIED)}</strong>: the verification summary offered was computed by "
+            f"verification code {e(str(summary.get('verifier_tag')))}, the verification at hand is "
+            f"{e(str(verifier))}; it was refused (stale verdicts are never embedded).</p>",
+            False,
+        )
     claims = _claims_for(spec, summary)
     parts = [
         f"<p><strong>verified</strong>: machine verdicts of <code>mwip-cosim verify</code>, computed from the "
@@ -214,6 +227,7 @@ def _verification_section(spec: PageSpec, tag: str | None, summary: dict | None)
                 ("profile", summary.get("profile", "")),
                 ("seed", summary.get("seed", "")),
                 ("source tag", summary.get("source_tag", "")),
+                ("verifier tag", summary.get("verifier_tag", "")),
                 ("body-parameter box", json.dumps(summary.get("box", {}), sort_keys=True)),
                 ("reproduce", claims[0].get("reproduce", "") if claims else ""),
             ],
@@ -249,7 +263,9 @@ def _verification_section(spec: PageSpec, tag: str | None, summary: dict | None)
     return "\n".join(parts), True
 
 
-def render_page(fmu: str | Path, summary: dict | None = None, git: dict | None = None) -> tuple[str, bool]:
+def render_page(
+    fmu: str | Path, summary: dict | None = None, git: dict | None = None, verifier_tag: str | None = None
+) -> tuple[str, bool]:
     """The HTML of an FMU's ``documentation/index.html``.
 
     Parameters
@@ -257,9 +273,13 @@ def render_page(fmu: str | Path, summary: dict | None = None, git: dict | None =
     fmu : str or pathlib.Path
         A project FMU (one of :data:`~mwip_cosim.build.fmus.FMUS`).
     summary : dict, optional
-        A verification summary (``summary.json``); embedded only if its ``source_tag`` is the FMU's.
+        A verification summary (``summary.json``); embedded only if its ``source_tag`` is the FMU's and
+        its ``verifier_tag`` is ``verifier_tag``.
     git : dict, optional
         :func:`git_provenance` of the build; computed here if not given.
+    verifier_tag : str, optional
+        The tag of the verification code at hand (:func:`verification.runner.verifier_tag`); without it
+        no summary is embedded.
 
     Returns
     -------
@@ -283,7 +303,7 @@ def render_page(fmu: str | Path, summary: dict | None = None, git: dict | None =
     git = git if git is not None else git_provenance()
     with zipfile.ZipFile(fmu) as zf:
         docstring = _class_docstring(zf, model)
-    verification, verified = _verification_section(spec, tag, summary)
+    verification, verified = _verification_section(spec, tag, summary, verifier_tag)
     e = html.escape
     page = [
         "<!DOCTYPE html>",
@@ -328,7 +348,9 @@ def render_page(fmu: str | Path, summary: dict | None = None, git: dict | None =
     return "\n".join(page), verified
 
 
-def write_documentation(fmu: str | Path, summary: dict | None = None, git: dict | None = None) -> bool:
+def write_documentation(
+    fmu: str | Path, summary: dict | None = None, git: dict | None = None, verifier_tag: str | None = None
+) -> bool:
     """Write (or replace) an FMU's ``documentation/index.html``; every other member stays byte-identical.
 
     Parameters
@@ -337,9 +359,12 @@ def write_documentation(fmu: str | Path, summary: dict | None = None, git: dict 
         A project FMU, rewritten atomically in place.
     summary : dict, optional
         A verification summary; embedded only if its ``source_tag`` equals the FMU's
-        (:func:`~mwip_cosim.build.fmus.fmu_tag`), otherwise the page says "not verified".
+        (:func:`~mwip_cosim.build.fmus.fmu_tag`) and its ``verifier_tag`` is ``verifier_tag``, otherwise
+        the page says "not verified".
     git : dict, optional
         :func:`git_provenance` of the build; computed here if not given.
+    verifier_tag : str, optional
+        As in :func:`render_page`.
 
     Returns
     -------
@@ -347,7 +372,7 @@ def write_documentation(fmu: str | Path, summary: dict | None = None, git: dict 
         Whether the page carries verdicts.
     """
     fmu = Path(fmu)
-    page, verified = render_page(fmu, summary, git)
+    page, verified = render_page(fmu, summary, git, verifier_tag)
     with zipfile.ZipFile(fmu) as src:
 
         def write(f) -> None:
@@ -367,7 +392,11 @@ def write_documentation(fmu: str | Path, summary: dict | None = None, git: dict 
 
 
 def embed_verdicts(
-    fmus_dir: str | Path, summary: dict | None, git: dict | None = None, quiet: bool = True
+    fmus_dir: str | Path,
+    summary: dict | None,
+    git: dict | None = None,
+    quiet: bool = True,
+    verifier_tag: str | None = None,
 ) -> dict[str, bool]:
     """Write every project FMU's page in ``fmus_dir``, with the summary's verdicts where they belong.
 
@@ -382,6 +411,8 @@ def embed_verdicts(
         :func:`git_provenance` of the build; computed once here if not given.
     quiet : bool, optional
         Do not print one line per FMU.
+    verifier_tag : str, optional
+        As in :func:`render_page`: the summary's must equal it.
 
     Returns
     -------
@@ -394,7 +425,7 @@ def embed_verdicts(
         path = Path(fmus_dir) / f"{spec.model}.fmu"
         if not path.is_file():
             continue
-        done[spec.model] = write_documentation(path, summary, git)
+        done[spec.model] = write_documentation(path, summary, git, verifier_tag)
         if not quiet:
             state = "verified" if done[spec.model] else NOT_VERIFIED
             print(f"{path}: {DOCUMENTATION} ({state})")
