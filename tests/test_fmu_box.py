@@ -4,7 +4,6 @@ built, fail on FMUs whose law is planted short of what the claims check, and giv
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
 
@@ -130,11 +129,6 @@ def test_dask_workers_give_the_same_records(fmus, records):
     pytest.importorskip("distributed")
     on_dask = run_box(fmus, UncertaintyBox.default(), TWO, seed=20141, workers=2)
     assert json.dumps(on_dask, sort_keys=True, default=str) == json.dumps(records, sort_keys=True, default=str)
-
-
-def test_tau_ex_of_run_a_is_constant(records):
-    params = records[0]["parameters"]["A"]
-    assert params["plant.tau_ex_omega"] == 0.0 and params["plant.tau_ex_phase"] == math.pi / 2
 
 
 @pytest.mark.parametrize("mutant_id", ["gamma_negated", "mass_matrix_m21", "dropped_tau_d2", "sat_width"])

@@ -207,17 +207,15 @@ def _measure(
     tau_d = np.column_stack(eq["lumped"](tb[left], wb[left], aw_l, ab_l, u[:-1], kh.m11, kh.m12, kh.m22, kh.Gb))
     tilde = tau_d - hat[:-1]
     A = eq["A"](tb, kh.m11, kh.m12, kh.m22)
-    D2 = eq["D2"](tb[left], kh.m11, kh.m12)
-    gain = eq["k"](tb[left], gains.gamma, gains.d1, gains.d2, kh.m11, kh.m12)
-    X = kh.m11 * tilde[:, 1] - D2 * tilde[:, 0]
-    sgn = np.sign(S[:-1])
+    constants = (gains.gamma, gains.d1, gains.d2, kh.m11, kh.m12, kh.m22)
+    tb_l = tb[left]
     return {
         "Sdot_left": ab_l + gains.c * wb[:-1],
         "Sdot_right": ab_r + gains.c * wb[1:],
-        # Eq. (29) at t_k+ outside the layer (sat = sgn): the signed S' and d|S|/dt = sgn(S) S'.
-        "eq29": -(gain * sgn - X) / A[:-1],
-        # Its largest d|S|/dt whatever sgn(S), for the envelope: -A^-1 (k - |m11^ tau_tilde2 - D2 tau_tilde1|).
-        "eq29_abs_rate": -(gain - np.abs(X)) / A[:-1],
+        # Eq. (29) at t_k+ outside the layer (sat = sgn): the S' it says.
+        "eq29": eq["eq29"](tb_l, np.sign(S[:-1]), tilde[:, 0], tilde[:, 1], *constants),
+        # Its largest d|S|/dt whatever sgn(S), for the envelope.
+        "eq29_abs_rate": eq["eq29_abs_rate"](tb_l, tilde[:, 0], tilde[:, 1], *constants),
         "gamma_rate": -gains.gamma / A[:-1],
         "a1": (np.abs(tilde[:, 0]) <= gains.d1) & (np.abs(tilde[:, 1]) <= gains.d2),
         "A": A,

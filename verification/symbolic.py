@@ -119,10 +119,24 @@ def _nominal_terms() -> tuple[sp.Expr, sp.Expr, sp.Expr]:
     return f, D2, A
 
 
+def _gain() -> sp.Expr:
+    """``k = gamma + m^11 d2 + D2 d1``, eq. (26); ``|D2| = D2`` where the law is defined (``D2 > 0``)."""
+    _, D2, _ = _nominal_terms()
+    return gamma + m11h * d2 + D2 * d1
+
+
+def _lumped(alpha_w: sp.Expr, alpha_b: sp.Expr, u: sp.Expr) -> sp.Matrix:
+    """``tau_d = M^ q'' + N^ - (u, 0)``, eq. (8), with the nominal constants and the true ``q''``."""
+    cb, sb = sp.cos(thb), sp.sin(thb)
+    Mh = sp.Matrix([[m11h, m12h * cb], [m11h + m12h * cb, m22h + m12h * cb]])
+    Nh = sp.Matrix([-m12h * wb**2 * sb, -Gbh * sb - m12h * wb**2 * sb])
+    return Mh * sp.Matrix([alpha_w, alpha_b]) + Nh - sp.Matrix([u, 0])
+
+
 def _law(law_sign_error: bool) -> tuple[sp.Expr, sp.Expr]:
     """The law (25) with the gain (26) and ``sgn(S) = sigma``; optionally with one term's sign flipped."""
     f, D2, A = _nominal_terms()
-    k = gamma + m11h * d2 + D2 * d1  # eq. (26); |D2| = D2 where the law is defined (D2 > 0)
+    k = _gain()
     # The planted defect flips the sign of the m^11 tau^d2 term: the kind of slip a re-typed law makes.
     s = -1 if law_sign_error else 1
     u = (f + s * m11h * tdh2 - D2 * tdh1 + A * (c * wb - vdd - c * vd) + k * sigma) / D2
@@ -229,9 +243,7 @@ def _build(law_sign_error: bool) -> dict[str, Any]:
 
     # Any plant, tau_d from eq. (8) with the true q'': tau_d = M^ q'' + N^ - tau.
     cb, sb = sp.cos(thb), sp.sin(thb)
-    Mh = sp.Matrix([[m11h, m12h * cb], [m11h + m12h * cb, m22h + m12h * cb]])
-    Nh = sp.Matrix([-m12h * wb**2 * sb, -Gbh * sb - m12h * wb**2 * sb])
-    tau_d = Mh * sp.Matrix([alpha_w, alpha_b]) + Nh - sp.Matrix([u, 0])
+    tau_d = _lumped(alpha_w, alpha_b, u)
     residual_lumped = _zero(Sdot - _paper_form(k, tau_d[0] - tdh1, tau_d[1] - tdh2))
 
     # Off-nominal, with the disturbance taken as its exogenous part tau_ext: the extra term of S'.
@@ -318,23 +330,28 @@ def numeric_model() -> dict[str, Any]:
     dict of str to callable
         ``"accelerations"(theta_b, omega_b, omega_w, m11, m12, m22, Gb, Dw, Db, torque)``: the true plant's
         ``(theta_w'', theta_b'')``, eqs. (4)-(5). ``"lumped"(theta_b, omega_b, alpha_w, alpha_b, u, m11^,
-        m12^, m22^, Gb^)``: ``tau_d = M^ q'' + N^ - (u, 0)``, eq. (8). ``"A"(theta_b, m11^, m12^, m22^)``,
-        ``"D2"(theta_b, m11^, m12^)``: eqs. (17), (20). ``"k"(theta_b, gamma, d1, d2, m11^, m12^)``: eq. (26).
+        m12^, m22^, Gb^)``: ``tau_d = M^ q'' + N^ - (u, 0)``, eq. (8). ``"A"(theta_b, m11^, m12^, m22^)``:
+        eq. (17). ``"k"(theta_b, gamma, d1, d2, m11^, m12^)``: eq. (26). ``"eq29"(theta_b, sgn(S), tau_tilde1,
+        tau_tilde2, gamma, d1, d2, m11^, m12^, m22^)``: ``S'`` of eq. (29); ``"eq29_abs_rate"`` (the same
+        arguments without ``sgn(S)``): ``-A^-1 (k - |m11^ tau_tilde2 - D2 tau_tilde1|)``, the largest
+        ``d|S|/dt`` it allows.
     """
     torque, aw, ab, u = sp.symbols("torque alpha_w alpha_b u", real=True)
     alpha = _plant(m11, m12, m22, Gb, Dw, Db, torque)
+    tilde1, tilde2 = sp.symbols("tau_tilde1 tau_tilde2", real=True)
     _, D2, A = _nominal_terms()
-    cb, sb = sp.cos(thb), sp.sin(thb)
-    Mh = sp.Matrix([[m11h, m12h * cb], [m11h + m12h * cb, m22h + m12h * cb]])
-    Nh = sp.Matrix([-m12h * wb**2 * sb, -Gbh * sb - m12h * wb**2 * sb])
-    tau_d = Mh * sp.Matrix([aw, ab]) + Nh - sp.Matrix([u, 0])
-    k = gamma + m11h * d2 + D2 * d1  # eq. (26), as in _law
+    k = _gain()
+    gains = (gamma, d1, d2, m11h, m12h, m22h)
     return {
         "accelerations": sp.lambdify((thb, wb, ww, m11, m12, m22, Gb, Dw, Db, torque), alpha, "numpy"),
-        "lumped": sp.lambdify((thb, wb, aw, ab, u, m11h, m12h, m22h, Gbh), tuple(tau_d), "numpy"),
+        "lumped": sp.lambdify((thb, wb, aw, ab, u, m11h, m12h, m22h, Gbh), tuple(_lumped(aw, ab, u)), "numpy"),
         "A": sp.lambdify((thb, m11h, m12h, m22h), A, "numpy"),
-        "D2": sp.lambdify((thb, m11h, m12h), D2, "numpy"),
-        "k": sp.lambdify((thb, gamma, d1, d2, m11h, m12h), k, "numpy"),
+        "k": sp.lambdify((thb, *gains[:5]), k, "numpy"),
+        # Eq. (29) in its one form here (_paper_form), and the largest d|S|/dt it allows whatever sgn(S).
+        "eq29": sp.lambdify((thb, sigma, tilde1, tilde2, *gains), _paper_form(k, tilde1, tilde2), "numpy"),
+        "eq29_abs_rate": sp.lambdify(
+            (thb, tilde1, tilde2, *gains), -(k - sp.Abs(m11h * tilde2 - D2 * tilde1)) / A, "numpy"
+        ),
     }
 
 
