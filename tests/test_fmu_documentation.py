@@ -127,6 +127,16 @@ def test_summary_of_another_verification_is_refused(copies):
     assert write_documentation(fmu, older, verifier_tag=VERIFIER) is False
 
 
+def test_summary_of_a_variant_is_refused(copies):
+    """Verdicts computed with ``verify --set`` are about other parameter values than the FMU's start values."""
+    fmu = copies / "TsmcNdoController.fmu"
+    matching = synthetic_summary(fmu_tag(fmu))
+    assert write_documentation(fmu, {**matching, "variant": {"set": {}, "box_given": False}}, verifier_tag=VERIFIER)
+    varied = {**matching, "variant": {"set": {"controller.gamma": 5.0}, "box_given": False}}
+    assert write_documentation(fmu, varied, verifier_tag=VERIFIER) is False
+    assert NOT_VERIFIED in page(fmu) and "controller.gamma=5.0" in page(fmu)
+
+
 def test_embedding_keeps_every_other_member_byte_identical(fmus, copies):
     summary = synthetic_summary(fmu_tag(copies / "TsmcNdoController.fmu"))
     embed_verdicts(copies, summary, verifier_tag=VERIFIER)

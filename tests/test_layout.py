@@ -49,8 +49,10 @@ ALLOWED: dict[str, set[str]] = {
         "mwip_cosim.files",
         "mwip_cosim.scenario",
     },
+    # mwip.fmi: the FMUs' parameter declarations, the names and start values verify --set may change.
     "verification": {
         "mwip.core",
+        "mwip.fmi",
         "mwip_cosim.build",
         "mwip_cosim.extras",
         "mwip_cosim.master",

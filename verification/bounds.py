@@ -74,7 +74,7 @@ def _d2(p: MwipParams, theta_b: float) -> float:
     return d2
 
 
-def claim_a_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
+def claim_a_positive(box: UncertaintyBox, profile: Profile, seed: int, nominal: MwipParams = NOMINAL) -> Claim:
     """``A = det M^ > 0`` (17) and ``D2 > 0`` (the divisor of the law 25), over theta_b and the box.
 
     Parameters
@@ -85,6 +85,8 @@ def claim_a_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
         Examples per property.
     seed : int
         Hypothesis seed.
+    nominal : MwipParams, optional
+        The controller's model (its wheel and gravity with the box's bodies; ``D2`` of its own body).
 
     Returns
     -------
@@ -94,21 +96,21 @@ def claim_a_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
     proof = a_lower_bound_identity()
     angles = st.floats(-math.pi, math.pi)
     a_run = run_property(
-        st.tuples(params_in(box, NOMINAL), angles),
+        st.tuples(params_in(box, nominal), angles),
         lambda x: -det_mass_matrix(inertia(x[0]), math.cos(x[1])),
         profile,
         seed,
     )
-    d2_nominal = run_property(angles, lambda th: -_d2(NOMINAL, th), profile, seed + 1)
-    d2_box = run_property(st.tuples(params_in(box, NOMINAL), angles), lambda x: -_d2(x[0], x[1]), profile, seed + 2)
-    box_angle = positive_angle(*box.corners(NOMINAL))
+    d2_nominal = run_property(angles, lambda th: -_d2(nominal, th), profile, seed + 1)
+    d2_box = run_property(st.tuples(params_in(box, nominal), angles), lambda x: -_d2(x[0], x[1]), profile, seed + 2)
+    box_angle = positive_angle(*box.corners(nominal))
     d2_box_in = run_property(
-        st.tuples(params_in(box, NOMINAL), st.floats(-box_angle, box_angle, exclude_min=True, exclude_max=True)),
+        st.tuples(params_in(box, nominal), st.floats(-box_angle, box_angle, exclude_min=True, exclude_max=True)),
         lambda x: -_d2(x[0], x[1]),
         profile,
         seed + 3,
     )
-    k = inertia(NOMINAL)
+    k = inertia(nominal)
     a_holds = proof and a_run.counterexample is None
     evidence = {
         "A_lower_bound_symbolic_identity": proof,
@@ -143,8 +145,13 @@ def claim_a_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
         verdict=verdict,
         domain=(
             "A > 0: every theta_b and every positive parameter set (proof in verification/bounds.py, "
-            "checked symbolically), property-tested over the box. D2 > 0: every theta_b for the paper's nominal "
-            f"model (D2 >= m11 - m12 = {k.m11 - k.m12:.3f}); over the box only for |theta_b| < {box_angle:.4f} rad"
+            "checked symbolically), property-tested over the box. D2 > 0: "
+            + (
+                f"every theta_b for the nominal model (D2 >= m11 - m12 = {k.m11 - k.m12:.3f})"
+                if d2_nominal.counterexample is None
+                else f"for the nominal model only |theta_b| < {positive_angle(nominal):.4f} rad"
+            )
+            + f"; over the box only for |theta_b| < {box_angle:.4f} rad"
             + (
                 " (a nominal model at the box's heavy corner makes D2 <= 0 with the body hanging down)"
                 if d2_box.counterexample is not None
@@ -157,13 +164,19 @@ def claim_a_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
     )
 
 
-def claim_q_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
+def claim_q_positive(
+    box: UncertaintyBox, profile: Profile, seed: int, nominal: MwipParams = NOMINAL, plant: MwipParams = TRUE
+) -> Claim:
     """``Q = m11 + m12 cos theta_b > 0`` (30) for the nominal set, the true set and the box, over all theta_b.
 
     Parameters
     ----------
     box, profile, seed
         As in :func:`claim_a_positive`.
+    nominal : MwipParams, optional
+        The controller's model.
+    plant : MwipParams, optional
+        The true plant (its wheel with the box's bodies).
 
     Returns
     -------
@@ -173,13 +186,13 @@ def claim_q_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
     angles = st.floats(-math.pi, math.pi)
     q = _d2
     runs = {
-        "nominal": run_property(angles, lambda th: -q(NOMINAL, th), profile, seed),
-        "true": run_property(angles, lambda th: -q(TRUE, th), profile, seed + 1),
-        "box": run_property(st.tuples(params_in(box), angles), lambda x: -q(*x), profile, seed + 2),
+        "nominal": run_property(angles, lambda th: -q(nominal, th), profile, seed),
+        "true": run_property(angles, lambda th: -q(plant, th), profile, seed + 1),
+        "box": run_property(st.tuples(params_in(box, plant), angles), lambda x: -q(*x), profile, seed + 2),
     }
-    box_angle = positive_angle(*box.corners(TRUE))
+    box_angle = positive_angle(*box.corners(plant))
     certified = run_property(
-        st.tuples(params_in(box), st.floats(-box_angle, box_angle, exclude_min=True, exclude_max=True)),
+        st.tuples(params_in(box, plant), st.floats(-box_angle, box_angle, exclude_min=True, exclude_max=True)),
         lambda x: -q(*x),
         profile,
         seed + 3,
@@ -188,16 +201,24 @@ def claim_q_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
     counterexample = None
     if "true" in failing:
         th = failing["true"].counterexample
-        counterexample = {"set": "true (Table 2)", "theta_b": th, "Q": q(TRUE, th)}
+        counterexample = {"set": "true", "theta_b": th, "Q": q(plant, th)}
+    elif "nominal" in failing:
+        th = failing["nominal"].counterexample
+        counterexample = {"set": "nominal", "theta_b": th, "Q": q(nominal, th)}
     elif "box" in failing:
         p, th = failing["box"].counterexample
         counterexample = {"set": "box", "mb": p.mb, "Ib": p.Ib, "l": p.l, "theta_b": th, "Q": q(p, th)}
+
+    def every(p: MwipParams) -> str:
+        angle = positive_angle(p)
+        return "every theta_b" if angle >= math.pi else f"|theta_b| < {angle:.4f} rad"
+
     if not failing:
         verdict, domain = HOLDS, "every theta_b, for the nominal set, the true set and the whole box"
     elif certified.counterexample is None:
         verdict = HOLDS_ON_DOMAIN
         domain = (
-            f"nominal set: every theta_b; true set: |theta_b| < {positive_angle(TRUE):.4f} rad; "
+            f"nominal set: {every(nominal)}; true set: {every(plant)}; "
             f"whole box: |theta_b| < {box_angle:.4f} rad (includes the upright operating range |theta_b| < pi/2, "
             "where Q >= m11 > 0)"
         )
@@ -212,9 +233,10 @@ def claim_q_positive(box: UncertaintyBox, profile: Profile, seed: int) -> Claim:
         examples=sum(r.examples for r in runs.values()) + certified.examples,
         evidence={
             "fails_for": sorted(failing),
-            "Q_min_nominal": inertia(NOMINAL).m11 - inertia(NOMINAL).m12,
-            "Q_min_true": inertia(TRUE).m11 - inertia(TRUE).m12,
-            "certified_angle_true_rad": positive_angle(TRUE),
+            "Q_min_nominal": inertia(nominal).m11 - inertia(nominal).m12,
+            "Q_min_true": inertia(plant).m11 - inertia(plant).m12,
+            "certified_angle_nominal_rad": positive_angle(nominal),
+            "certified_angle_true_rad": positive_angle(plant),
             "certified_angle_box_rad": box_angle,
             "box": box.as_dict(),
         },

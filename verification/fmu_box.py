@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mwip.core import FALL_ANGLE, NOMINAL, PAPER_DISTURBANCE, TRUE, TSMC_NDO_GAINS, MwipParams, TsmcNdoGains, inertia
+from mwip.core import FALL_ANGLE, NOMINAL, TRUE, TSMC_NDO_GAINS, MwipParams, TsmcNdoGains, inertia
 from mwip_cosim.master import CosimError
 from mwip_cosim.scenario.box import DEFAULT_BOX, UncertaintyBox, draw_samples
 
@@ -103,13 +103,16 @@ def box_ranges(box: UncertaintyBox) -> dict[str, tuple[str, float, float, str]]:
     return ranges
 
 
-def run_parameters(sample: Mapping[str, float]) -> dict[str, dict[str, float]]:
+def run_parameters(sample: Mapping[str, float], base: Mapping[str, float] | None = None) -> dict[str, dict[str, float]]:
     """The FMU parameters of runs A and B for one sample.
 
     Parameters
     ----------
     sample : mapping
         A value of :func:`draw_samples` over :func:`box_ranges`.
+    base : mapping, optional
+        FMU parameters under the sample's (a variant's, ``verify --set``): run B keeps all of them but the
+        sampled ones; run A, matched and frictionless with a constant ``tau_ex``, sets its own.
 
     Returns
     -------
@@ -118,9 +121,10 @@ def run_parameters(sample: Mapping[str, float]) -> dict[str, dict[str, float]]:
     """
     body = {name: float(sample[name]) for name in ("mb", "Ib", "l")}
     matched = {f"plant.{n}": v for n, v in body.items()} | {f"controller.{n}": v for n, v in body.items()}
-    amplitude, omega, phase = PAPER_DISTURBANCE
+    base = dict(base or {})
     return {
         "A": {
+            **base,
             **matched,
             "plant.Dw": 0.0,
             "plant.Db": 0.0,
@@ -131,12 +135,11 @@ def run_parameters(sample: Mapping[str, float]) -> dict[str, dict[str, float]]:
             "plant.tau_ex_phase": math.pi / 2,
             "controller.Tf": 0.0,
         },
+        # The paper's design: the variant's disturbance and controller (the FMUs' start values by default).
         "B": {
+            **base,
             **{f"plant.{n}": v for n, v in body.items()},
             "plant.theta_b0": float(sample["theta_b0"]),
-            "plant.tau_ex_amplitude": amplitude,
-            "plant.tau_ex_omega": omega,
-            "plant.tau_ex_phase": phase,
         },
     }
 
@@ -367,6 +370,7 @@ def evaluate_sample(
     sample: Mapping[str, float],
     gains: TsmcNdoGains = TSMC_NDO_GAINS,
     overrides: Mapping[str, float] | None = None,
+    base: Mapping[str, float] | None = None,
 ) -> dict:
     """Runs A and B of one sample through the FMUs (runs in a dask worker when asked): the measurements.
 
@@ -381,6 +385,8 @@ def evaluate_sample(
     overrides : mapping, optional
         FMU parameters set on top of both runs' (``{"controller.d1": 0.0}``). Given without the matching
         ``gains``, they plant a law that is not the one the claims check: the tests use it.
+    base : mapping, optional
+        FMU parameters under the sample's (:func:`run_parameters`): a variant's, with the matching ``gains``.
 
     Returns
     -------
@@ -388,7 +394,7 @@ def evaluate_sample(
         The sample, the parameters of each run, ``A`` (Lyapunov, reaching and ultimate-bound measurements)
         and ``B`` (balance); a run the master refused has ``error`` in place of its measurements.
     """
-    parameters = {run: {**values, **(overrides or {})} for run, values in run_parameters(sample).items()}
+    parameters = {run: {**values, **(overrides or {})} for run, values in run_parameters(sample, base).items()}
     record: dict = {"sample": dict(sample), "parameters": parameters}
     for name, run in (
         ("A", lambda: _run_a(fmus_dir, parameters["A"], float(sample["tau_ex"]), gains)),
@@ -410,6 +416,7 @@ def run_box(
     progress: Callable[[str], None] | None = None,
     gains: TsmcNdoGains = TSMC_NDO_GAINS,
     overrides: Mapping[str, float] | None = None,
+    base: Mapping[str, float] | None = None,
 ) -> list[dict]:
     """Evaluate every Sobol sample of the box through the FMUs: in this process, or on dask.
 
@@ -428,7 +435,7 @@ def run_box(
         one after the other in this process.
     progress : callable, optional
         Receives a line per finished sample.
-    gains, overrides
+    gains, overrides, base
         As in :func:`evaluate_sample`.
 
     Returns
@@ -443,7 +450,7 @@ def run_box(
     if not workers:
         records = []
         for s in samples:
-            records.append(evaluate_sample(fmus, s, gains, overrides))
+            records.append(evaluate_sample(fmus, s, gains, overrides, base))
             say(f"box sample {len(records)}/{len(samples)} done")
     else:
         from mwip_cosim.extras import SWEEP, require_extra
@@ -457,7 +464,9 @@ def run_box(
             Client(cluster) as client,
         ):
             n = len(samples)
-            futures = client.map(evaluate_sample, [fmus] * n, samples, [gains] * n, [overrides] * n, pure=False)
+            futures = client.map(
+                evaluate_sample, [fmus] * n, samples, [gains] * n, [overrides] * n, [base] * n, pure=False
+            )
             records = list(client.gather(futures))
         say(f"box: {len(records)} samples done on {workers} dask workers")
     described = {name: [lo, hi, unit] for name, (_, lo, hi, unit) in ranges.items()}

@@ -573,10 +573,15 @@ PAPER_X = (2000.0, 0.0, 0.0, 2000.0)
 BAD_X = (0.0, 2000.0, 2000.0, 0.0)
 
 
-def claim_observer_lmi(user_X: list[tuple[float, float, float, float]] | None = None, rate_curve: bool = True) -> tuple:
-    """The LMI certificate for the paper's ``X``, for a bad ``X`` that meets (15), and for user-given gains.
+def claim_observer_lmi(
+    user_X: list[tuple[float, float, float, float]] | None = None,
+    rate_curve: bool = True,
+    X: tuple[float, float, float, float] = PAPER_X,
+    nominal: MwipParams = NOMINAL,
+) -> tuple:
+    """The LMI certificate for ``X``, for a bad ``X`` that meets (15), and for user-given gains.
 
-    The verdict is ``holds`` if the paper's ``X`` is certified on all ``theta_b``, ``holds-on-domain`` if
+    The verdict is ``holds`` if ``X`` is certified on all ``theta_b``, ``holds-on-domain`` if
     only on ``|theta_b| <= pi/2`` (and the full-domain attempt failed for a definite reason), ``fails``
     otherwise. A final solve that is not ``OPTIMAL``, or a ``P`` that fails the exact re-check, is a
     solver artefact, not a counterexample to the claim (some other ``P`` may exist), so it makes the
@@ -588,24 +593,30 @@ def claim_observer_lmi(user_X: list[tuple[float, float, float, float]] | None = 
     user_X : list of tuple of float, optional
         More gains to certify.
     rate_curve : bool, optional
-        Also certify the paper's ``X`` on six growing domains, for the report's plot (else empty).
+        Also certify ``X`` on six growing domains, for the report's plot (else empty).
+    X : tuple of float, optional
+        The observer gain the claim is on (the controller's ``c1 ... c4``; Table 3's by default).
+    nominal : MwipParams, optional
+        The observer's model.
 
     Returns
     -------
     claim : Claim
-        The verdict on the paper's ``X``.
+        The verdict on ``X``.
     certificate : Certificate
-        The paper's ``X`` on all ``theta_b``.
+        ``X`` on all ``theta_b``.
     rate_curve : list of tuple of float
         ``(theta_max, alpha)`` over growing domains, for the plot.
     """
     from .claims import FAILS, HOLDS, HOLDS_ON_DOMAIN, Claim
 
-    full = certify(PAPER_X, math.pi)
-    upright = certify(PAPER_X, math.pi / 2)
-    bad = certify(BAD_X, math.pi / 2)
-    others = [certify(tuple(X), math.pi) for X in (user_X or [])]
-    curve = [(th, certify(PAPER_X, th).alpha) for th in np.linspace(0.1, math.pi, 6)] if rate_curve else []
+    X = tuple(float(x) for x in X)
+    full = certify(X, math.pi, nominal)
+    upright = certify(X, math.pi / 2, nominal)
+    bad = certify(BAD_X, math.pi / 2, nominal)
+    others = [certify(tuple(other), math.pi, nominal) for other in (user_X or [])]
+    curve = [(th, certify(X, th, nominal).alpha) for th in np.linspace(0.1, math.pi, 6)] if rate_curve else []
+    named = "X = 2000 I (Table 3)" if X == tuple(PAPER_X) else f"X = [[{X[0]:g}, {X[1]:g}], [{X[2]:g}, {X[3]:g}]]"
 
     def summary(c: Certificate) -> dict:
         return {
@@ -642,7 +653,7 @@ def claim_observer_lmi(user_X: list[tuple[float, float, float, float]] | None = 
         "P re-checked exactly in rationals)",
         equation="(11)-(12), (14)-(15)",
         verdict=verdict,
-        domain=f"X = 2000 I (Table 3): {domain}, alpha = {basis.alpha:.4g} 1/s "
+        domain=f"{named}: {domain}, alpha = {basis.alpha:.4g} 1/s "
         f"({1 - BACKOFF:g} x the bisection's edge {basis.alpha_edge:.4g})",
         examples=2 + 1 + len(others) + len(curve),
         evidence={
@@ -653,7 +664,7 @@ def claim_observer_lmi(user_X: list[tuple[float, float, float, float]] | None = 
             "rate_over_domain": [[float(a), float(b)] for a, b in curve],
         },
         # a counterexample only where the failure is definite (no unmet premise), never a solver artefact
-        counterexample={"X": list(PAPER_X), "why": full.message}
+        counterexample={"X": list(X), "why": full.message}
         if verdict == FAILS and all(p.met for p in premises)
         else None,
         premises=premises,

@@ -29,6 +29,7 @@ from hypothesis import strategies as st
 
 from mwip.core import (
     NOMINAL,
+    TRUE,
     TSMC_NDO_GAINS,
     MwipParams,
     TsmcNdoGains,
@@ -87,7 +88,9 @@ def _bounded(d: float) -> st.SearchStrategy[float]:
     return st.one_of(st.sampled_from([-d, d]), st.floats(-d, d))
 
 
-def cases(box: UncertaintyBox, gains: TsmcNdoGains, s_range: tuple[float, float]) -> st.SearchStrategy[Case]:
+def cases(
+    box: UncertaintyBox, gains: TsmcNdoGains, s_range: tuple[float, float], plant: MwipParams = TRUE
+) -> st.SearchStrategy[Case]:
     """Examples with ``|S|`` in ``s_range`` (either sign).
 
     Parameters
@@ -98,6 +101,8 @@ def cases(box: UncertaintyBox, gains: TsmcNdoGains, s_range: tuple[float, float]
         For ``d1``, ``d2`` and ``Tf``.
     s_range : tuple of float
         ``(low, high)`` of ``|S|``.
+    plant : MwipParams, optional
+        The true plant's wheel, friction and gravity.
 
     Returns
     -------
@@ -107,7 +112,7 @@ def cases(box: UncertaintyBox, gains: TsmcNdoGains, s_range: tuple[float, float]
     magnitude = st.floats(*s_range)
     return st.builds(
         Case,
-        plant=params_in(box),
+        plant=params_in(box, plant),
         theta_b=st.floats(-1.2, 1.2),
         omega_w=st.floats(-10.0, 10.0),
         S=st.tuples(magnitude, st.sampled_from([1.0, -1.0])).map(lambda x: x[0] * x[1]),
@@ -238,6 +243,8 @@ def claim_lyapunov_decrease(
     seed: int,
     gains: TsmcNdoGains = TSMC_NDO_GAINS,
     law: Law = tsmc_ndo_torque,
+    nominal: MwipParams = NOMINAL,
+    plant: MwipParams = TRUE,
 ) -> Claim:
     """Eq. (29) with sgn, with sat outside the boundary layer, and the layer's own inequality inside it.
 
@@ -253,6 +260,10 @@ def claim_lyapunov_decrease(
         Controller parameters (the tests plant gamma <= 0 here).
     law : callable, optional
         The control law (the tests plant a sign error here).
+    nominal : MwipParams, optional
+        The controller's model.
+    plant : MwipParams, optional
+        The true plant's wheel, friction and gravity (the body is drawn from the box).
 
     Returns
     -------
@@ -261,16 +272,16 @@ def claim_lyapunov_decrease(
     """
     sgn = replace(gains, phi=0.0)
     variants = {
-        "sgn": (sgn, cases(box, gains, (1e-6, 2.0)), False),
-        "sat_outside_layer": (gains, cases(box, gains, (gains.phi * (1 + 1e-9), 2.0)), False),
-        "sat_inside_layer": (gains, cases(box, gains, (0.0, gains.phi)), True),
+        "sgn": (sgn, cases(box, gains, (1e-6, 2.0), plant), False),
+        "sat_outside_layer": (gains, cases(box, gains, (gains.phi * (1 + 1e-9), 2.0), plant), False),
+        "sat_inside_layer": (gains, cases(box, gains, (0.0, gains.phi), plant), True),
     }
     results, skipped = {}, {}
     for i, (name, (g, strategy, inside)) in enumerate(variants.items()):
         count = {"singular": 0}
 
         def margin(case: Case, g: TsmcNdoGains = g, inside: bool = inside, count: dict = count) -> float | None:
-            ev = evaluate(case, g, law)
+            ev = evaluate(case, g, law, nominal)
             if ev is None:
                 count["singular"] += 1
                 return None
@@ -286,7 +297,7 @@ def claim_lyapunov_decrease(
     if failed:
         name, r = next(iter(failed.items()))
         c = r.counterexample
-        ev = evaluate(c, variants[name][0], law)
+        ev = evaluate(c, variants[name][0], law, nominal)
         counterexample = {
             "variant": name,
             "mb": c.plant.mb,
@@ -304,7 +315,7 @@ def claim_lyapunov_decrease(
             "A_S_Sdot": ev.A * ev.S * ev.S_dot if ev else None,
             "bound": -variants[name][0].gamma * abs(c.S) if ev else None,
         }
-    k_hat = inertia(NOMINAL)
+    k_hat = inertia(nominal)
     k_upright = switching_gain(k_hat.m11, k_hat.m11 + k_hat.m12, gains.gamma, gains.d1, gains.d2)
     return Claim(
         id="lyapunov_decrease",

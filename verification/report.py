@@ -48,6 +48,59 @@ def as_json(summary: dict) -> dict:
     return json.loads(json.dumps(_clean(summary), default=_json_default))
 
 
+def _compact(names: list[str]) -> str:
+    """``plant.{mb, Ib}; controller.{gamma}``: parameters grouped by component, in their order."""
+    groups: dict[str, list[str]] = {}
+    for ref in names:
+        component, _, name = ref.partition(".")
+        groups.setdefault(component, []).append(name)
+    return "; ".join(f"{c}.{{{', '.join(n)}}}" for c, n in groups.items()) or "none"
+
+
+def dependency_rows(summary: dict) -> list[tuple[str, str, str]]:
+    """Each claim, the FMU parameters its verdict is computed from, and whether the variant changed one.
+
+    Parameters
+    ----------
+    summary : dict
+        From :func:`verification.verify` (``dependencies`` and ``variant``).
+
+    Returns
+    -------
+    list of tuple of str
+        ``(claim, parameters, changed by the variant)``, the changed ones named.
+    """
+    changed = (summary.get("variant") or {}).get("set") or {}
+    rows = []
+    for claim, names in (summary.get("dependencies") or {}).items():
+        moved = [n for n in names if n in changed]
+        rows.append((claim, _compact(names), ", ".join(moved) if moved else "no"))
+    return rows
+
+
+def variant_text(summary: dict) -> str:
+    """One sentence: the parameters the verification ran with.
+
+    Parameters
+    ----------
+    summary : dict
+        From :func:`verification.verify`.
+
+    Returns
+    -------
+    str
+        The sentence.
+    """
+    changed = (summary.get("variant") or {}).get("set") or {}
+    if not changed:
+        return "Parameters: the FMUs' start values (the paper's setting, Tables 2 and 3)."
+    return (
+        "Parameters: the FMUs' start values with "
+        + ", ".join(f"{k} = {v!r}" for k, v in changed.items())
+        + " (verify --set); the claims that do not depend on them keep the verdicts of the start values."
+    )
+
+
 def plot_figures(out: Path, figures: dict) -> list[str]:
     """S(t), the observer error, reaching times against their bound, and the LMI rate over the domain.
 
@@ -70,7 +123,7 @@ def plot_figures(out: Path, figures: dict) -> list[str]:
 
     from mwip.core import TSMC_NDO_GAINS
 
-    g = TSMC_NDO_GAINS
+    g = figures.get("gains", TSMC_NDO_GAINS)
     names = []
     paper, cosim = figures["paper"], figures["cosim"]
 
@@ -115,7 +168,7 @@ def plot_figures(out: Path, figures: dict) -> list[str]:
     ax.set(
         xlabel=r"domain half-width $\theta_{max}$ [rad]",
         ylabel=r"certified rate $\alpha$ [1/s]",
-        title="LMI decay rate of the observer error, X = 2000 I",
+        title=f"LMI decay rate of the observer error, X = [[{g.c1:g}, {g.c2:g}], [{g.c3:g}, {g.c4:g}]]",
     )
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
@@ -144,7 +197,8 @@ def markdown(summary: dict, figures: list[str]) -> str:
         "",
         f"Profile `{summary['profile']}`, seed {summary['seed']}. Box of the body parameters: "
         + ", ".join(f"{k} in [{v[0]:.4g}, {v[1]:.4g}]" for k, v in summary["box"].items())
-        + ".",
+        + ". "
+        + variant_text(summary),
         "",
         "| claim | verdict | examples | equation | domain |",
         "|---|---|---|---|---|",
@@ -152,6 +206,18 @@ def markdown(summary: dict, figures: list[str]) -> str:
     for c in summary["claims"]:
         lines.append(f"| `{c['id']}` | **{c['verdict']}** | {c['examples']} | {c['equation']} | {c['domain']} |")
     lines.append("")
+    rows = dependency_rows(summary)
+    if rows:
+        lines += [
+            "## Which parameters each claim depends on",
+            "",
+            "The FMU parameters each check reads (`verify --set COMPONENT.NAME=VALUE` changes them).",
+            "",
+            "| claim | depends on | changed by this variant |",
+            "|---|---|---|",
+        ]
+        lines += [f"| `{claim}` | {names} | {moved} |" for claim, names, moved in rows]
+        lines.append("")
     if "mutations" in summary:
         from .mutants import markdown_table
 
@@ -290,6 +356,19 @@ def html_report(summary: dict, figures: list[str]) -> str:
         for c in summary["claims"]
     )
     images = "".join(f"<p><img src='{name}' alt='{name}' style='max-width:100%'></p>" for name in figures)
+    deps = dependency_rows(summary)
+    if deps:
+        images = (
+            "<h2>Which parameters each claim depends on</h2><p>The FMU parameters each check reads "
+            "(<code>verify --set COMPONENT.NAME=VALUE</code> changes them).</p><table><tr><th>claim</th>"
+            "<th>depends on</th><th>changed by this variant</th></tr>"
+            + "".join(
+                f"<tr><td><code>{html.escape(c)}</code></td><td>{html.escape(n)}</td><td>{html.escape(m)}</td></tr>"
+                for c, n, m in deps
+            )
+            + "</table>"
+            + images
+        )
     if "mutations" in summary:
         images = _html_mutations(summary["mutations"]) + images
     return (
@@ -298,8 +377,9 @@ def html_report(summary: dict, figures: list[str]) -> str:
         "padding:4px;vertical-align:top}table{border-collapse:collapse}pre{background:#f6f8fa;padding:6px;"
         "overflow:auto}</style></head><body>"
         f"<h1>Verification of Ri et al. (2014)</h1><p>Profile <code>{summary['profile']}</code>, seed "
-        f"{summary['seed']}.</p><table><tr><th>claim</th><th>verdict</th><th>examples</th><th>equation</th>"
-        f"<th>domain</th></tr>{rows}</table>{images}{sections}</body></html>"
+        f"{summary['seed']}. {html.escape(variant_text(summary))}</p>"
+        "<table><tr><th>claim</th><th>verdict</th><th>examples</th><th>equation</th><th>domain</th></tr>"
+        f"{rows}</table>{images}{sections}</body></html>"
     )
 
 

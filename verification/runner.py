@@ -5,10 +5,10 @@ from __future__ import annotations
 import hashlib
 import platform
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from mwip_cosim.scenario import PAPER
+from mwip_cosim.scenario import PAPER, Scenario
 from mwip_cosim.scenario.box import UncertaintyBox
 from mwip_cosim.scenario.metrics import sampled_disturbance
 
@@ -36,6 +36,7 @@ from .simulation import (
     sgn_surface_evidence,
 )
 from .symbolic import claim_surface_dynamics_eq29
+from .variant import Variant, VariantView
 
 #: Every claim the suite gives a verdict on, in report order.
 CLAIM_IDS = (
@@ -55,6 +56,27 @@ CLAIM_IDS = (
     "ultimate_boundedness_fmu",
     "balance_box",
 )
+
+#: The inputs each claim's check reads (keys of :data:`verification.variant.INPUTS`): a check sees only
+#: these (:meth:`~verification.variant.Variant.view`), and the report's dependency table is made from them.
+CLAIM_INPUTS: dict[str, tuple[str, ...]] = {
+    "A_positive": ("box", "nominal"),
+    "Q_positive": ("box", "nominal", "plant"),
+    "lyapunov_decrease": ("box", "gains", "nominal", "plant"),
+    # Symbolic in every parameter.
+    "surface_dynamics_eq29": (),
+    "observer_lmi": ("X", "nominal"),
+    # Its certificate is observer_lmi's (X, nominal); its runs are the paper's loop and matched ones.
+    "observer_convergence": ("gains", "nominal", "plant", "x0", "disturbance"),
+    "reaching_time": ("gains", "nominal", "plant", "x0", "disturbance"),
+    "finite_time_convergence": ("gains", "nominal", "plant", "x0", "disturbance"),
+    "internal_dynamics": ("gains", "nominal", "plant", "x0", "disturbance", "max_substep"),
+    "assumption1_paper_scenario": ("fmu_parameters", "gains", "nominal", "plant", "disturbance"),
+    "lyapunov_decrease_fmu": ("box", "box_fmu_parameters", "gains"),
+    "reaching_time_fmu": ("box", "box_fmu_parameters", "gains"),
+    "ultimate_boundedness_fmu": ("box", "box_fmu_parameters", "gains"),
+    "balance_box": ("box", "box_fmu_parameters", "gains"),
+}
 
 DEFAULT_OUT = Path("reports") / "verification"
 
@@ -109,6 +131,7 @@ def verify(
     mutants: bool = False,
     keep_going: bool = False,
     workers: int | None = None,
+    variant: Variant | Mapping[str, object] | None = None,
 ) -> dict:
     """Check every claim of :data:`CLAIM_IDS` and write ``summary.json``, ``report.md``, ``report.html``, JUnit XML.
 
@@ -138,11 +161,21 @@ def verify(
     workers : int, optional
         Co-simulate the box samples of :mod:`verification.fmu_box` on a dask ``LocalCluster`` of this many
         workers (the ``sweep`` extra); default in this process, one after the other.
+    variant : Variant or mapping, optional
+        FMU parameters other than the start values, ``{"controller.gamma": 5.0}`` (``verify --set``):
+        every check that depends on one of them (:data:`CLAIM_INPUTS`) runs with it. The summary records
+        it under ``variant``, and each claim's parameters under ``dependencies``. The mutation run stays
+        on the start values.
 
     Returns
     -------
     dict
         The summary written to ``summary.json``.
+
+    Raises
+    ------
+    ValueError
+        For a variant the FMUs would refuse (:meth:`Variant.parse`).
     """
     from mwip_cosim.build import ensure_fmus, source_tag
     from mwip_cosim.scenario import simulate_closed_loop
@@ -150,21 +183,29 @@ def verify(
     from .report import as_json, write_reports
 
     prof = select_profile(profile)
-    box = box or UncertaintyBox.default()
+    if variant is None or not isinstance(variant, Variant):
+        variant = Variant.parse(variant, box)
+    elif box is not None:
+        variant = Variant(variant.changes, box)
+    box = variant.box
     say = progress or (lambda line: None)
     claims: list[Claim] = []
     timing: dict[str, float] = {}
     figures: dict = {}
+    dependencies: dict[str, list[str]] = {}
 
-    command = reproduce_command(prof.name, seed, box, user_X)
+    command = reproduce_command(prof.name, seed, variant.explicit_box or UncertaintyBox.default(), user_X, variant)
 
     raised: list[str] = []
 
-    def timed(name: str, fn: Callable[[], Claim]) -> Claim:
+    def timed(name: str, fn: Callable[[VariantView], Claim]) -> Claim:
         say(f"checking {name} ...")
         start = time.perf_counter()
+        # The check sees only the inputs it declares (CLAIM_INPUTS): the dependency table is what it reads.
+        view = variant.view(CLAIM_INPUTS[name])
+        dependencies[name] = variant.depends_on(CLAIM_INPUTS[name])
         try:
-            claim = fn()
+            claim = fn(view)
         except Exception as exc:
             if not keep_going:
                 raise
@@ -184,52 +225,76 @@ def verify(
         claims.append(claim)
         return claim
 
-    timed("A_positive", lambda: claim_a_positive(box, prof, seed))
-    timed("Q_positive", lambda: claim_q_positive(box, prof, seed + 10))
-    timed("lyapunov_decrease", lambda: claim_lyapunov_decrease(box, prof, seed + 20))
-    timed("surface_dynamics_eq29", claim_surface_dynamics_eq29)
+    timed("A_positive", lambda v: claim_a_positive(v.box, prof, seed, v.nominal))
+    timed("Q_positive", lambda v: claim_q_positive(v.box, prof, seed + 10, v.nominal, v.plant))
+    timed(
+        "lyapunov_decrease",
+        lambda v: claim_lyapunov_decrease(v.box, prof, seed + 20, v.gains, nominal=v.nominal, plant=v.plant),
+    )
+    timed("surface_dynamics_eq29", lambda v: claim_surface_dynamics_eq29())
     lmi_result: dict = {}
 
-    def lmi() -> Claim:
-        claim, cert, curve = claim_observer_lmi(user_X, rate_curve=prof.figures)
+    def lmi(v: VariantView) -> Claim:
+        claim, cert, curve = claim_observer_lmi(user_X, rate_curve=prof.figures, X=v.X, nominal=v.nominal)
         lmi_result.update(cert=cert, curve=curve)
         return claim
 
     timed("observer_lmi", lmi)
-    say("simulating the paper's scenario in continuous time ...")
-    try:
-        paper = paper_run()
-    except Exception:
-        if not keep_going:
-            raise
-        paper = None  # the claims that need it raise in turn, each an inconclusive verdict
+    paper_runs: list = []
 
-    timed("observer_convergence", lambda: claim_observer_convergence(lmi_result["cert"], prof, seed, paper))
+    def paper(v: VariantView):
+        # The paper's scenario in continuous time, once, from the inputs of the claim that asks first.
+        if not paper_runs:
+            say("simulating the paper's scenario in continuous time ...")
+            scenario = Scenario(PAPER.stop_time, PAPER.step, v.x0, v.disturbance, plant=v.plant, nominal=v.nominal)
+            paper_runs.append(paper_run(scenario=scenario, gains=v.gains))
+        return paper_runs[0]
+
+    timed(
+        "observer_convergence",
+        lambda v: claim_observer_convergence(lmi_result["cert"], prof, seed, paper(v), v.gains, v.nominal),
+    )
     cases: list[dict] = []
 
-    def reaching() -> Claim:
-        cases.extend(reaching_cases())
-        return claim_reaching_time(cases)
+    def reaching(v: VariantView) -> Claim:
+        cases.extend(reaching_cases(v.gains, v.plant, v.nominal, v.x0, v.disturbance))
+        return claim_reaching_time(cases, v.gains, v.nominal)
 
     timed("reaching_time", reaching)
-    timed("finite_time_convergence", lambda: claim_finite_time_convergence(paper, sgn_evidence=sgn_surface_evidence()))
+    timed(
+        "finite_time_convergence",
+        lambda v: claim_finite_time_convergence(
+            paper(v),
+            v.gains,
+            sgn_evidence=sgn_surface_evidence(v.gains, nominal=v.nominal, x0=v.x0),
+            nominal=v.nominal,
+            x0=v.x0,
+        ),
+    )
 
-    def internal() -> Claim:
+    def internal(v: VariantView) -> Claim:
         horizon = prof.internal_horizon
-        return claim_internal_dynamics(inprocess_run(horizon), inprocess_run(horizon, disturbance=(0.0, 2.0, 0.0)))
+        scenario = Scenario(horizon, PAPER.step, v.x0, v.disturbance, plant=v.plant, nominal=v.nominal)
+        runs = [
+            inprocess_run(horizon, d, scenario=scenario, gains=v.gains, max_substep=v.max_substep)
+            for d in (v.disturbance, (0.0, 2.0, 0.0))
+        ]
+        return claim_internal_dynamics(*runs, plant=v.plant, gains=v.gains)
 
     timed("internal_dynamics", internal)
     cosim: dict = {}
 
-    def assumption1() -> Claim:
+    def assumption1(v: VariantView) -> Claim:
         fmus = ensure_fmus(fmus_dir, quiet=True)
-        result = simulate_closed_loop(fmus, "tsmc-ndo", stop_time=PAPER.stop_time, step=PAPER.step)
+        result = simulate_closed_loop(
+            fmus, "tsmc-ndo", stop_time=PAPER.stop_time, step=PAPER.step, parameters=v.fmu_parameters
+        )
         if not result.completed:
             raise RuntimeError(f"the paper's co-simulation failed: {result.message}")
         columns = {name: result[name] for name in result.names}
-        _, tilde = sampled_disturbance(result["time"], columns)
+        _, tilde = sampled_disturbance(result["time"], columns, v.plant, v.nominal, v.disturbance)
         cosim.update(t=result["time"], tilde=tilde, S=result["controller.S"])
-        claim = claim_assumption1_paper_scenario(result["time"], tilde)
+        claim = claim_assumption1_paper_scenario(result["time"], tilde, v.gains)
         # What the observer's ultimate bound (observer_convergence) predicted for this measurement.
         observer = next(c for c in claims if c.id == "observer_convergence")
         claim.evidence["observer_ultimate_bound"] = observer.evidence.get("ultimate_bound_and_assumption1")
@@ -238,24 +303,33 @@ def verify(
     timed("assumption1_paper_scenario", assumption1)
     box_records: list[dict] = []
 
-    def box_run() -> list[dict]:
+    def box_run(v: VariantView) -> list[dict]:
         if not box_records:
             say(f"co-simulating {prof.box_samples} Sobol samples of the box through the FMUs ...")
-            box_records.extend(run_box(ensure_fmus(fmus_dir, quiet=True), box, prof, seed, workers=workers))
+            fmus = ensure_fmus(fmus_dir, quiet=True)
+            box_records.extend(
+                run_box(fmus, v.box, prof, seed, workers=workers, gains=v.gains, base=v.box_fmu_parameters)
+            )
         return box_records
 
-    timed("lyapunov_decrease_fmu", lambda: claim_lyapunov_decrease_fmu(box_run()))
-    timed("reaching_time_fmu", lambda: claim_reaching_time_fmu(box_run()))
-    timed("ultimate_boundedness_fmu", lambda: claim_ultimate_boundedness_fmu(box_run()))
-    timed("balance_box", lambda: claim_balance_box(box_run()))
+    timed("lyapunov_decrease_fmu", lambda v: claim_lyapunov_decrease_fmu(box_run(v)))
+    timed("reaching_time_fmu", lambda v: claim_reaching_time_fmu(box_run(v)))
+    timed("ultimate_boundedness_fmu", lambda v: claim_ultimate_boundedness_fmu(box_run(v), v.gains))
+    timed("balance_box", lambda v: claim_balance_box(box_run(v)))
     assert [c.id for c in claims] == list(CLAIM_IDS)
-    if prof.figures and not raised and paper is not None:
-        figures.update(paper=paper, cosim=cosim, cases=cases, lmi_curve=lmi_result["curve"])
+    if prof.figures and not raised and paper_runs:
+        figures.update(
+            paper=paper_runs[0], cosim=cosim, cases=cases, lmi_curve=lmi_result["curve"], gains=variant.gains
+        )
     summary = {
         "claims": [c.to_dict() for c in claims],
         "profile": prof.name,
         "seed": seed,
         "box": box.as_dict(),
+        # The parameters changed with --set (none: the FMUs' start values, the paper's setting), and which
+        # FMU parameters each claim's verdict is computed from.
+        "variant": variant.as_dict(),
+        "dependencies": dependencies,
         "versions": _versions(),
         # The hash of the model sources the verdicts were computed from (the FMUs' tag when built from them):
         # an FMU embeds these verdicts only when its own tag is this one.
@@ -277,9 +351,13 @@ def verify(
 
 
 def reproduce_command(
-    profile: str, seed: int, box: UncertaintyBox, user_X: list[tuple[float, float, float, float]] | None = None
+    profile: str,
+    seed: int,
+    box: UncertaintyBox,
+    user_X: list[tuple[float, float, float, float]] | None = None,
+    variant: Variant | None = None,
 ) -> str:
-    """The ``mwip-cosim verify`` command that gives the same verdicts: profile, seed, box and extra gains.
+    """The ``mwip-cosim verify`` command that gives the same verdicts: profile, seed, box, gains, variant.
 
     Parameters
     ----------
@@ -291,6 +369,8 @@ def reproduce_command(
         The body-parameter box (stated only where it is not the default).
     user_X : list of tuple of float, optional
         The extra observer gains certified.
+    variant : Variant, optional
+        The parameters changed (``--set``).
 
     Returns
     -------
@@ -301,6 +381,7 @@ def reproduce_command(
     if box != UncertaintyBox.default():
         parts.append("--box " + ",".join(f"{k}={lo!r}:{hi!r}" for k, (lo, hi) in box.as_dict().items()))
     parts += [f"--X {','.join(repr(float(x)) for x in X)}" for X in user_X or ()]
+    parts += variant.set_arguments() if variant is not None else []
     return " ".join(parts)
 
 
@@ -323,4 +404,4 @@ def verdict_table(summary: dict) -> str:
     return "\n".join(f"{r[0]:<{widths[0]}}  {r[1]:<{widths[1]}}  {r[2]:>{widths[2]}}  {r[3]}" for r in rows)
 
 
-__all__ = ["CLAIM_IDS", "DEFAULT_OUT", "reproduce_command", "verdict_table", "verifier_tag", "verify"]
+__all__ = ["CLAIM_IDS", "CLAIM_INPUTS", "DEFAULT_OUT", "reproduce_command", "verdict_table", "verifier_tag", "verify"]

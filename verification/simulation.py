@@ -34,7 +34,7 @@ from mwip.core import (
     switching_gain,
 )
 from mwip_cosim.reference.continuous import ClosedLoop
-from mwip_cosim.scenario import PAPER
+from mwip_cosim.scenario import PAPER, Scenario
 
 from .claims import FAILS, HOLDS, Claim, Premise
 from .lmi import Certificate, certificate_premises
@@ -92,8 +92,10 @@ def paper_loop(
     gains: TsmcNdoGains = TSMC_NDO_GAINS,
     disturbance: tuple[float, float, float] = PAPER_DISTURBANCE,
     plant: MwipParams = TRUE,
+    nominal: MwipParams = NOMINAL,
+    x0: tuple[float, float, float, float] = PAPER_INITIAL_STATE,
 ) -> ClosedLoop:
-    """The paper's continuous-time closed loop, the cubic from the paper's initial state.
+    """The paper's continuous-time closed loop, the cubic from the initial state.
 
     Parameters
     ----------
@@ -103,39 +105,59 @@ def paper_loop(
         Eq. (31).
     plant : MwipParams, optional
         True parameters.
+    nominal : MwipParams, optional
+        The controller's model.
+    x0 : tuple of float, optional
+        The initial state the cubic (33) starts from.
 
     Returns
     -------
     ClosedLoop
         The loop.
     """
-    x0 = PAPER_INITIAL_STATE
-    return ClosedLoop(plant, NOMINAL, gains, tuple(disturbance), cubic_coefficients(x0[2], x0[3], gains.Tf))
+    return ClosedLoop(plant, nominal, gains, tuple(disturbance), cubic_coefficients(x0[2], x0[3], gains.Tf))
 
 
-def paper_run(t_end: float = PAPER.stop_time, dt: float = PAPER.step) -> Run:
+def paper_run(
+    t_end: float | None = None,
+    dt: float | None = None,
+    scenario: Scenario = PAPER,
+    gains: TsmcNdoGains = TSMC_NDO_GAINS,
+) -> Run:
     """The paper's scenario in continuous time, with the true disturbance along it.
 
     Parameters
     ----------
     t_end : float, optional
-        End time [s].
+        End time [s]; default the scenario's.
     dt : float, optional
-        Output spacing [s].
+        Output spacing [s]; default the scenario's step.
+    scenario : Scenario, optional
+        Plant, model, initial state and disturbance (a variant's, :meth:`verification.variant.Variant.scenario`).
+    gains : TsmcNdoGains, optional
+        Controller parameters.
 
     Returns
     -------
     Run
         The run.
     """
-    loop = paper_loop()
+    t_end = scenario.stop_time if t_end is None else t_end
+    dt = scenario.step if dt is None else dt
+    x0 = scenario.initial_state
+    loop = paper_loop(gains, scenario.disturbance, scenario.plant, scenario.nominal, x0)
     t = np.linspace(0.0, t_end, round(t_end / dt) + 1)
-    y, _, _ = loop.integrate(loop.initial(PAPER_INITIAL_STATE), t)
+    y, _, _ = loop.integrate(loop.initial(x0), t)
     return with_disturbance(loop, t[: y.shape[0]], y)
 
 
 def inprocess_run(
-    t_end: float, disturbance: tuple[float, float, float] = PAPER_DISTURBANCE, step: float = PAPER.step
+    t_end: float,
+    disturbance: tuple[float, float, float] | None = None,
+    step: float = PAPER.step,
+    scenario: Scenario = PAPER,
+    gains: TsmcNdoGains = TSMC_NDO_GAINS,
+    max_substep: float = 1e-3,
 ) -> Run:
     """The sampled closed loop of the FMUs' code, with the true accelerations at the samples.
 
@@ -144,9 +166,15 @@ def inprocess_run(
     t_end : float
         Horizon [s].
     disturbance : tuple of float, optional
-        Eq. (31).
+        Eq. (31); default the scenario's.
     step : float, optional
         Communication step [s].
+    scenario : Scenario, optional
+        Plant, model and initial state.
+    gains : TsmcNdoGains, optional
+        Controller parameters.
+    max_substep : float, optional
+        The plant's largest RK4 substep [s].
 
     Returns
     -------
@@ -156,12 +184,14 @@ def inprocess_run(
     """
     from mwip_cosim.reference.inprocess import COLUMNS, simulate_inprocess
 
-    out = simulate_inprocess(step, t_end, disturbance=disturbance)
+    disturbance = scenario.disturbance if disturbance is None else tuple(disturbance)
+    out = simulate_inprocess(step, t_end, scenario, gains=gains, max_substep=max_substep, disturbance=disturbance)
     col = {name.split(".")[-1]: out[:, i] for i, name in enumerate(COLUMNS)}
-    k = inertia(TRUE)
+    plant = scenario.plant
+    k = inertia(plant)
     acc = np.array(
         [
-            accelerations(k, TRUE.Dw, TRUE.Db, tb, ww, wb, u + external_torque(float(t), *disturbance))
+            accelerations(k, plant.Dw, plant.Db, tb, ww, wb, u + external_torque(float(t), *disturbance))
             for t, tb, ww, wb, u in zip(col["time"], col["theta_b"], col["omega_w"], col["omega_b"], col["u"])
         ]
     )
@@ -174,7 +204,12 @@ def _p_norm(P: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def claim_observer_convergence(
-    cert: Certificate, profile: Profile, seed: int, paper: Run, gains: TsmcNdoGains = TSMC_NDO_GAINS
+    cert: Certificate,
+    profile: Profile,
+    seed: int,
+    paper: Run,
+    gains: TsmcNdoGains = TSMC_NDO_GAINS,
+    nominal: MwipParams = NOMINAL,
 ) -> Claim:
     """Observer error decay at the certified rate (constant disturbance) and its ultimate bound (paper's case).
 
@@ -190,6 +225,8 @@ def claim_observer_convergence(
         The paper's scenario in continuous time.
     gains : TsmcNdoGains, optional
         The observer gain actually simulated (the tests plant a wrong one here).
+    nominal : MwipParams, optional
+        The controller's model, also the plant of the constant-disturbance runs (without friction).
 
     Returns
     -------
@@ -212,14 +249,14 @@ def claim_observer_convergence(
         )
     P, alpha = np.array(cert.P), cert.alpha
     rng = np.random.default_rng(seed)
-    frictionless = NOMINAL  # nominal = true parameters, no friction: tau_d = (tau_ex, 0) is constant (eq. 7)
+    frictionless = nominal  # nominal = true parameters, no friction: tau_d = (tau_ex, 0) is constant (eq. 7)
     decay_runs, worst_ratio, counterexample = [], 0.0, None
     for _ in range(profile.simulations):
         tau_ex = float(rng.uniform(-150, 150))
         x0 = (0.0, float(rng.uniform(-1, 1)), float(rng.uniform(-0.3, 0.3)), float(rng.uniform(-0.5, 0.5)))
         err0 = (float(rng.uniform(-100, 100)), float(rng.uniform(-100, 100)))
         loop = ClosedLoop(
-            frictionless, NOMINAL, gains, (tau_ex, 0.0, math.pi / 2), cubic_coefficients(x0[2], x0[3], gains.Tf)
+            frictionless, nominal, gains, (tau_ex, 0.0, math.pi / 2), cubic_coefficients(x0[2], x0[3], gains.Tf)
         )
         t = np.linspace(0.0, 1.5, 1501)
         y, _, diverged = loop.integrate(loop.initial(x0, (tau_ex - err0[0], -err0[1])), t)
@@ -247,7 +284,7 @@ def claim_observer_convergence(
     tilde = np.column_stack([s["tau_tilde1"], s["tau_tilde2"]])
     v = _p_norm(P, tilde)
     ultimate, comparison_ok, worst_excess = 0.0, True, -float("inf")
-    Tf = TSMC_NDO_GAINS.Tf
+    Tf = gains.Tf
     for lo, hi in ((0.0, Tf), (Tf, t[-1])):  # tau_d jumps at Tf, where v'' does
         m = (t > lo + 1e-12 if lo > 0 else t >= lo) & (t < hi - 1e-12 if hi < t[-1] else t <= hi)
         if m.sum() < 3:
@@ -326,13 +363,14 @@ def _reaching_case(
     gains: TsmcNdoGains,
     target: float,
     t_min: float,
+    nominal: MwipParams,
 ) -> dict:
-    loop = ClosedLoop(plant, NOMINAL, gains, disturbance, coefficients)
+    loop = ClosedLoop(plant, nominal, gains, disturbance, coefficients)
     y0 = loop.initial(x0)
     if tau_d_hat0 is not None:
         y0 = loop.initial(x0, tau_d_hat0)
     S0 = loop.law(0.0, y0)[1]
-    k = inertia(NOMINAL)
+    k = inertia(nominal)
     A_max = k.m11 * k.m22  # A = det M of eq. (17) is largest at cos(theta_b) = 0
     bound = A_max * max(abs(S0) - target, 0.0) / gains.gamma
     # Long enough to exceed the bound: a case that has not reached the layer by then fails the claim. The
@@ -393,13 +431,27 @@ def _reaching_case(
     }
 
 
-def reaching_cases(gains: TsmcNdoGains = TSMC_NDO_GAINS) -> list[dict]:
+def reaching_cases(
+    gains: TsmcNdoGains = TSMC_NDO_GAINS,
+    plant: MwipParams = TRUE,
+    nominal: MwipParams = NOMINAL,
+    x0: tuple[float, float, float, float] = PAPER_INITIAL_STATE,
+    disturbance: tuple[float, float, float] = PAPER_DISTURBANCE,
+) -> list[dict]:
     """Runs from ``S(0) != 0``, each stopped when ``|S| = phi`` (sat) or ``S = 0`` (sgn).
 
     Parameters
     ----------
     gains : TsmcNdoGains, optional
         Controller parameters; ``phi`` is used for the sat cases.
+    plant : MwipParams, optional
+        The true plant of the first two cases.
+    nominal : MwipParams, optional
+        The controller's model, and the plant of the matched case.
+    x0 : tuple of float, optional
+        The initial state of the first case, and the cubic's start in the second.
+    disturbance : tuple of float, optional
+        Eq. (31) in the first two cases.
 
     Returns
     -------
@@ -407,36 +459,41 @@ def reaching_cases(gains: TsmcNdoGains = TSMC_NDO_GAINS) -> list[dict]:
         One record per case (``t_reach``, ``bound``, ``assumption1_held``...).
     """
     off = (0.0, 0.0, 0.0, 0.0)  # the augmenting function switched off: v = 0
-    x_paper = PAPER_INITIAL_STATE
+    x_paper = x0
     x_5 = (0.0, 0.0, -5 * math.pi / 180, 0.0)
     const = (40.0, 0.0, math.pi / 2)
     out = []
     for switching, g, target in (("sat", gains, gains.phi), ("sgn", replace(gains, phi=0.0), 0.0)):
         # name, x(0), cubic, true plant, tau_ex, tau_d_hat(0) (None: 0)
         cases = (
-            ("v off, paper plant and disturbance", x_paper, off, TRUE, PAPER_DISTURBANCE, None),
+            ("v off, paper plant and disturbance", x_paper, off, plant, disturbance, None),
             (
-                "cubic from -10 deg, body at -5 deg",
+                f"cubic from {math.degrees(x_paper[2]):.3g} deg, body at -5 deg",
                 x_5,
                 cubic_coefficients(x_paper[2], 0.0, g.Tf),
-                TRUE,
-                PAPER_DISTURBANCE,
+                plant,
+                disturbance,
                 None,
             ),
             (
                 "v off, -20 deg, nominal = true plant, constant tau_ex, exact tau_d_hat(0)",
                 (0.0, 0.0, -20 * math.pi / 180, 0.0),
                 off,
-                NOMINAL,
+                nominal,
                 const,
                 (40.0, 0.0),
             ),
         )
-        out += [_reaching_case(f"{switching}: {name}", *case, g, target, t_min=40.0) for name, *case in cases]
+        out += [
+            _reaching_case(f"{switching}: {name}", *case, g, target, t_min=40.0, nominal=nominal)
+            for name, *case in cases
+        ]
     return out
 
 
-def claim_reaching_time(cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS) -> Claim:
+def claim_reaching_time(
+    cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS, nominal: MwipParams = NOMINAL
+) -> Claim:
     """Eq. (29)'s reaching bounds against the measured reaching times, on runs that start outside the layer.
 
     Two bounds follow from ``S S' <= -gamma A^-1 |S|`` (eq. 29) while ``|S| > phi``: along the run, the
@@ -451,6 +508,8 @@ def claim_reaching_time(cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS)
         From :func:`reaching_cases`.
     gains : TsmcNdoGains, optional
         ``gamma``.
+    nominal : MwipParams, optional
+        The controller's model (``A_max``).
 
     Returns
     -------
@@ -497,7 +556,7 @@ def claim_reaching_time(cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS)
         examples=len(counted),
         evidence={
             "cases": records,
-            "A_max": inertia(NOMINAL).m11 * inertia(NOMINAL).m22,
+            "A_max": inertia(nominal).m11 * inertia(nominal).m22,
             "gamma": gains.gamma,
             "ratio_to_bound": spread(ratios),
             "guaranteed_share_at_t_reach": spread(shares),
@@ -519,7 +578,13 @@ def claim_reaching_time(cases: list[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS)
     )
 
 
-def sgn_surface_evidence(gains: TsmcNdoGains = TSMC_NDO_GAINS, step: float = 1e-4, t_end: float = 3.0) -> dict:
+def sgn_surface_evidence(
+    gains: TsmcNdoGains = TSMC_NDO_GAINS,
+    step: float = 1e-4,
+    t_end: float = 3.0,
+    nominal: MwipParams = NOMINAL,
+    x0: tuple[float, float, float, float] = PAPER_INITIAL_STATE,
+) -> dict:
     """Theorem 2 under its own assumptions: sgn, and an observer error that is exactly zero.
 
     The nominal frictionless plant without ``tau_ex`` has ``tau_d = 0`` (eq. 7),
@@ -536,6 +601,10 @@ def sgn_surface_evidence(gains: TsmcNdoGains = TSMC_NDO_GAINS, step: float = 1e-
         Sampling step [s].
     t_end : float, optional
         Horizon [s].
+    nominal : MwipParams, optional
+        The controller's model, and the plant.
+    x0 : tuple of float, optional
+        The initial state.
 
     Returns
     -------
@@ -544,7 +613,15 @@ def sgn_surface_evidence(gains: TsmcNdoGains = TSMC_NDO_GAINS, step: float = 1e-
     """
     from mwip_cosim.reference.inprocess import COLUMNS, simulate_inprocess
 
-    out = simulate_inprocess(step, t_end, plant=NOMINAL, gains=replace(gains, phi=0.0), disturbance=(0.0, 0.0, 0.0))
+    out = simulate_inprocess(
+        step,
+        t_end,
+        plant=nominal,
+        nominal=nominal,
+        initial_state=tuple(x0),
+        gains=replace(gains, phi=0.0),
+        disturbance=(0.0, 0.0, 0.0),
+    )
     col = {name: out[:, i] for i, name in enumerate(COLUMNS)}
     t = col["time"]
     return {
@@ -555,7 +632,13 @@ def sgn_surface_evidence(gains: TsmcNdoGains = TSMC_NDO_GAINS, step: float = 1e-
     }
 
 
-def assumption1_run(t_end: float = 10.0, tau_ex: float = 40.0, gains: TsmcNdoGains = TSMC_NDO_GAINS) -> Run:
+def assumption1_run(
+    t_end: float = 10.0,
+    tau_ex: float = 40.0,
+    gains: TsmcNdoGains = TSMC_NDO_GAINS,
+    nominal: MwipParams = NOMINAL,
+    x0: tuple[float, float, float, float] = PAPER_INITIAL_STATE,
+) -> Run:
     """A run under Theorem 2's own premises: nominal = true frictionless plant, constant ``tau_ex``.
 
     Then ``tau_d = (tau_ex, 0)`` is constant (eq. 7). The estimate starts ``0.9 d1`` off, inside Assumption 1,
@@ -571,14 +654,17 @@ def assumption1_run(t_end: float = 10.0, tau_ex: float = 40.0, gains: TsmcNdoGai
         The constant external torque [N.m].
     gains : TsmcNdoGains, optional
         The controller (the tests plant defects here).
+    nominal : MwipParams, optional
+        The controller's model, and the plant.
+    x0 : tuple of float, optional
+        The initial state.
 
     Returns
     -------
     Run
         The run, with the true disturbance along it.
     """
-    x0 = PAPER_INITIAL_STATE
-    loop = ClosedLoop(NOMINAL, NOMINAL, gains, (tau_ex, 0.0, math.pi / 2), cubic_coefficients(x0[2], x0[3], gains.Tf))
+    loop = ClosedLoop(nominal, nominal, gains, (tau_ex, 0.0, math.pi / 2), cubic_coefficients(x0[2], x0[3], gains.Tf))
     t = np.linspace(0.0, t_end, round(t_end / 1e-3) + 1)
     y, _, _ = loop.integrate(loop.initial(x0, (tau_ex - 0.9 * gains.d1, 0.0)), t)
     return with_disturbance(loop, t[: y.shape[0]], y)
@@ -615,7 +701,12 @@ def _ultimate_bound(run: Run, gains: TsmcNdoGains) -> dict:
 
 
 def claim_finite_time_convergence(
-    paper: Run, gains: TsmcNdoGains = TSMC_NDO_GAINS, sgn_evidence: dict | None = None, calm: Run | None = None
+    paper: Run,
+    gains: TsmcNdoGains = TSMC_NDO_GAINS,
+    sgn_evidence: dict | None = None,
+    calm: Run | None = None,
+    nominal: MwipParams = NOMINAL,
+    x0: tuple[float, float, float, float] = PAPER_INITIAL_STATE,
 ) -> Claim:
     """What is shown of Theorem 2's convergence with sat(S/phi): ultimate boundedness within ``phi / c``.
 
@@ -633,14 +724,18 @@ def claim_finite_time_convergence(
     sgn_evidence : dict, optional
         From :func:`sgn_surface_evidence`: Theorem 2's finite-time convergence itself, with sgn.
     calm : Run, optional
-        A run under the premises; default :func:`assumption1_run` with ``gains``.
+        A run under the premises; default :func:`assumption1_run` with ``gains``, ``nominal`` and ``x0``.
+    nominal : MwipParams, optional
+        The controller's model, for the default ``calm``.
+    x0 : tuple of float, optional
+        The initial state, for the default ``calm``.
 
     Returns
     -------
     Claim
         The verdict.
     """
-    calm = assumption1_run(gains=gains) if calm is None else calm
+    calm = assumption1_run(gains=gains, nominal=nominal, x0=x0) if calm is None else calm
     runs = {"assumption1_run": _ultimate_bound(calm, gains), "paper": _ultimate_bound(paper, gains)}
     judged = {name: r for name, r in runs.items() if r["premises_met"]}
     broken = [name for name, r in judged.items() if not r["bound_met"]]
@@ -716,7 +811,9 @@ def internal_p(run: Run, plant: MwipParams = TRUE) -> tuple[np.ndarray, np.ndarr
     return Q, P
 
 
-def claim_internal_dynamics(paper: Run, calm: Run, plant: MwipParams = TRUE) -> Claim:
+def claim_internal_dynamics(
+    paper: Run, calm: Run, plant: MwipParams = TRUE, gains: TsmcNdoGains = TSMC_NDO_GAINS
+) -> Claim:
     """Theorem 3: ``theta_w' -> 0`` when the disturbance vanishes; a bound on it under the paper's disturbance.
 
     Parameters
@@ -728,6 +825,8 @@ def claim_internal_dynamics(paper: Run, calm: Run, plant: MwipParams = TRUE) -> 
         The same loop with ``tau_ex = 0``.
     plant : MwipParams, optional
         True parameters (``Dw``).
+    gains : TsmcNdoGains, optional
+        The controller's ``phi`` and ``c``: the layer ``theta_b`` must settle in.
 
     Returns
     -------
@@ -766,7 +865,6 @@ def claim_internal_dynamics(paper: Run, calm: Run, plant: MwipParams = TRUE) -> 
         results[name]["max_abs_theta_b"] = float(np.abs(run.signals["theta_b"]).max())
         results[name]["max_abs_theta_b_last_10s"] = float(np.abs(run.signals["theta_b"][t >= t[-1] - 10.0]).max())
     calm_r, paper_r = results["tau_ex_zero"], results["paper"]
-    gains = TSMC_NDO_GAINS
     layer = gains.phi / gains.c
     # Theorem 3 speaks of a loop that balances: theta_b, theta_b' -> 0 (here: within the boundary layer's
     # phi/c). A run that fell, or whose body does not settle, says nothing about the wheel's internal dynamics.

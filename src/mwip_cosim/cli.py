@@ -242,6 +242,7 @@ def cmd_verify(
     mutants: bool = False,
     keep_going: bool = False,
     workers: int | None = None,
+    set: list[str] | None = None,
 ) -> int:
     """``mwip-cosim verify``: a verdict on every claim of the paper (see :func:`verification.verify`).
 
@@ -267,6 +268,9 @@ def cmd_verify(
         A check that raises gives an inconclusive verdict instead of stopping the run.
     workers : int, optional
         Co-simulate the box samples on a dask LocalCluster of this many workers (the ``sweep`` extra).
+    set : list of str, optional
+        ``COMPONENT.NAME=VALUE`` parameters of the plant or the controller for every check that depends on
+        them (:class:`verification.variant.Variant`).
 
     Returns
     -------
@@ -276,9 +280,11 @@ def cmd_verify(
     from mwip_cosim.scenario.box import UncertaintyBox
     from verification import verify
     from verification.runner import CLAIM_IDS, verdict_table
+    from verification.variant import Variant
 
     try:
         parsed_box = UncertaintyBox.parse(box) if box else None
+        variant = Variant.parse(_parse_set(set or []), parsed_box)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     from verification.mutants import MUTANTS
@@ -298,6 +304,7 @@ def cmd_verify(
             mutants=mutants,
             keep_going=keep_going,
             workers=workers,
+            variant=variant,
         )
     print(verdict_table(summary))
     if mutants:
@@ -306,9 +313,11 @@ def cmd_verify(
             kills = "crashed" if row["crashed"] else (", ".join(row["killed"]) or "nothing")
             print(f"mutant {row['id']}: kills {kills}")
         print(f"claims no mutant killed: {', '.join(m['claims_not_killed']) or 'none'} ({m['wall_time_s']:g} s)")
+    changed = summary["variant"]["set"]
     print(
-        f"profile {summary['profile']}, seed {summary['seed']}; "
-        f"wrote {out}/: summary.json, report.md, report.html, junit.xml"
+        f"profile {summary['profile']}, seed {summary['seed']}"
+        + (f", variant {', '.join(f'{k}={v!r}' for k, v in changed.items())}" if changed else "")
+        + f"; wrote {out}/: summary.json, report.md, report.html, junit.xml"
     )
     return 0
 
@@ -708,6 +717,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="co-simulate the box samples of the FMU claims on a dask LocalCluster of N workers (needs the "
         "sweep extra); default: in this process",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="COMPONENT.NAME=VALUE",
+        help="a parameter of the plant or the controller FMU (e.g. controller.gamma=5, plant.mb=300; repeatable) "
+        "for every check that depends on it; the report lists which claims depend on which parameters",
     )
     p.set_defaults(execute=cmd_verify)
     return parser

@@ -216,6 +216,15 @@ def _verification_section(
             f"{e(str(verifier))}; it was refused (stale verdicts are never embedded).</p>",
             False,
         )
+    changed = (summary.get("variant") or {}).get("set") or {}
+    if changed:
+        # Verdicts for other parameter values say nothing about the start values this FMU carries.
+        return (
+            f"<p><strong>{e(NOT_VERIFIED)}</strong>: the verification summary offered was computed for "
+            f"parameters other than this FMU's start values ({e(', '.join(f'{k}={v!r}' for k, v in changed.items()))}"
+            "); it was refused.</p>",
+            False,
+        )
     claims = _claims_for(spec, summary)
     parts = [
         f"<p><strong>verified</strong>: machine verdicts of <code>mwip-cosim verify</code>, computed from the "

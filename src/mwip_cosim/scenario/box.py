@@ -77,13 +77,17 @@ class UncertaintyBox:
     l: tuple[float, float]  # noqa: E741 - the paper's symbol
 
     @classmethod
-    def default(cls, widen: float = 0.2) -> UncertaintyBox:
+    def default(cls, widen: float = 0.2, nominal: MwipParams = NOMINAL, true: MwipParams = TRUE) -> UncertaintyBox:
         """Nominal to true, widened by ``widen`` on each side.
 
         Parameters
         ----------
         widen : float, optional
             Relative widening (0.2 = 20 %).
+        nominal : MwipParams, optional
+            The controller's model (Table 2's nominal column by default).
+        true : MwipParams, optional
+            The plant (Table 2's true column by default).
 
         Returns
         -------
@@ -92,7 +96,7 @@ class UncertaintyBox:
         """
         ranges = {}
         for name in BODY:
-            a, b = sorted((getattr(NOMINAL, name), getattr(TRUE, name)))
+            a, b = sorted((getattr(nominal, name), getattr(true, name)))
             ranges[name] = ((1.0 - widen) * a, (1.0 + widen) * b)
         return cls(**ranges)
 
