@@ -7,29 +7,46 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from scipy.stats import binom
 
+from mwip.core import TRUE
+from mwip_cosim.scenario import simulate_closed_loop
 from mwip_cosim.scenario.box import UncertaintyBox
 from verification.claims import FAILS, HOLDS, INCONCLUSIVE
 from verification.fmu_box import (
+    HORIZON_B,
+    _accelerations,
+    _run_balanced,
     box_ranges,
     claim_balance_box,
+    claim_internal_dynamics_fmu,
     claim_lyapunov_decrease_fmu,
+    claim_observer_convergence_fmu,
     claim_reaching_time_fmu,
     claim_ultimate_boundedness_fmu,
     clopper_pearson_lower,
     evaluate_sample,
     run_box,
+    run_parameters,
 )
 from verification.mutants import MUTANTS, prepare
 from verification.mutants import _environment as mutant_environment
 from verification.profiles import Profile
+from verification.simulation import Run, internal_measures
 
 pytestmark = pytest.mark.integration
 
 TWO = Profile("two", max_examples=1, simulations=1, box_samples=2)
-CLAIMS = (claim_lyapunov_decrease_fmu, claim_reaching_time_fmu, claim_ultimate_boundedness_fmu, claim_balance_box)
+CLAIMS = (
+    claim_lyapunov_decrease_fmu,
+    claim_reaching_time_fmu,
+    claim_ultimate_boundedness_fmu,
+    claim_balance_box,
+    claim_observer_convergence_fmu,
+    claim_internal_dynamics_fmu,
+)
 
 
 @pytest.mark.parametrize(("k", "n"), [(128, 128), (16, 16), (4, 4), (10, 16), (1, 5), (3, 40)])
@@ -63,6 +80,7 @@ def test_the_fmu_claims_hold_on_the_fmus_as_built(records):
             "confidence": 0.95,
         }
         assert "2 of 2 Sobol samples" in claim.domain
+        assert claim.evidence["per_sample"] == [HOLDS, HOLDS]
     a = [r["A"] for r in records]
     # Run A starts outside the layer (v off), steps there while Assumption 1 holds, and reaches the layer
     # no later than eq. (29)'s envelope, which it follows closely.
@@ -73,6 +91,13 @@ def test_the_fmu_claims_hold_on_the_fmus_as_built(records):
     # trapezoid rule's third-order error.
     assert all(x["max_rel_Sdot_vs_eq29"] < 1e-11 for x in a)
     assert all(x["max_rel_step_vs_trapezoid_of_plant_Sdot"] < 1e-5 for x in a)
+    # The sampled observer decays at least as fast as the LMI's continuous-time bound, and Assumption 1 holds
+    # before the bound says it must.
+    assert all(x["observer_certified"] and x["max_ratio_to_decay_bound"] < 1.0 for x in a)
+    assert all(0 <= x["assumption1_measured_from_s"] <= x["assumption1_predicted_from_s"] for x in a)
+    # Run C: eq. (30) to rounding along the FMUs' motion, and a wheel that comes to rest.
+    c = [r["C"]["internal"] for r in records]
+    assert all(x["eq30_residual"] < 1e-9 and x["max_abs_omega_w_last_10s"] < 0.05 * abs(x["omega_w_at_5s"]) for x in c)
 
 
 def test_the_samples_cover_the_box(records):
@@ -93,8 +118,10 @@ def test_the_samples_cover_the_box(records):
         ({"controller.phi": 0.5}, {"lyapunov_decrease_fmu", "reaching_time_fmu"}),
         # The law's reaching gain smaller than the one the claims check (eq. 26).
         ({"controller.gamma": 1.0}, {"lyapunov_decrease_fmu"}),
+        # An observer 100 times slower than the X = 2000 I whose certificate the claim checks (eq. 15).
+        ({"controller.c1": 20.0, "controller.c4": 20.0}, {"observer_convergence_fmu"}),
     ],
-    ids=["gain-short-of-k", "layer-too-wide", "gamma-smaller"],
+    ids=["gain-short-of-k", "layer-too-wide", "gamma-smaller", "slow-observer"],
 )
 def test_a_planted_law_defect_in_the_fmus_fails_the_claims(fmus, records, overrides, moved):
     planted = [evaluate_sample(str(fmus), r["sample"], overrides=overrides) for r in records[:1]]
@@ -116,6 +143,9 @@ def test_a_run_the_master_refused_is_not_counted_and_a_fall_in_run_b_fails_balan
         assert {x["sample"] for x in claim.evidence["not_applicable"]} == {0, 1}
     balance = claim_balance_box([refused, failed])
     assert balance.verdict == FAILS  # a fall is the result the balance claim is about
+    assert balance.evidence["per_sample"] == [FAILS, "not applicable"]
+    for fn in CLAIMS[4:]:  # the observer's and Theorem 3's: no run A, or no run C, to judge
+        assert fn([refused, failed]).evidence["per_sample"] == ["not applicable"] * 2
     assert balance.evidence["box_share"]["applicable"] == 1
 
 
@@ -151,3 +181,19 @@ def test_a_defect_planted_in_the_code_the_fmus_run_fails_the_lyapunov_claim(tmp_
     args = [sys.executable, "-c", script, str(fmus), json.dumps(records[0]["sample"]), str(tmp_path)]
     out = subprocess.run(args, cwd=tmp_path, env=env, check=True, capture_output=True, text=True, timeout=600)
     assert out.stdout.split()[-1] == FAILS, out.stdout
+
+
+def test_theorem_3s_comparison_bound_takes_p_under_the_held_torque(fmus):
+    """Over a step the plant holds u_k: P of (30) at the step's end is the one under u_k, not the one after the
+    torque's jump at t_k+1. Taken after the jump, the bound is broken on this sample of the ci profile's box by
+    3.5e-4 rad/s, with the plant and the FMUs right; taken under the held torque it holds."""
+    sample = {"sample": 4, "mb": 298.406035, "Ib": 65.400445, "l": 0.223479, "theta_b0": 0.0252982, "tau_ex": 3.56}
+    parameters = run_parameters(sample)["B"]
+    assert _run_balanced(str(fmus), parameters, HORIZON_B)["internal"]["comparison_bound_holds"]
+    b = simulate_closed_loop(fmus, "tsmc-ndo", stop_time=HORIZON_B, step=1e-3, parameters=parameters)
+    plant = TRUE.replace(mb=sample["mb"], Ib=sample["Ib"], l=sample["l"])
+    t = np.asarray(b["time"])
+    signals = _accelerations(b, plant, 100.0 * np.sin(2.0 * t + np.pi / 2))  # eq. (31) of Table 3's scenario
+    after_jump = {k: v for k, v in signals.items() if k != "alpha_b_right"}
+    assert internal_measures(Run(t, signals), plant)["comparison_bound_holds"]
+    assert not internal_measures(Run(t, after_jump), plant)["comparison_bound_holds"]

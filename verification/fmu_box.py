@@ -2,15 +2,18 @@ r"""Closed-loop claims through the FMUs, over the uncertainty box, with Clopper-
 
 Each point of a scrambled Sobol sample (:func:`mwip_cosim.scenario.box.draw_samples`, the sweep's
 sampler) over the body parameters of the verification's box, ``theta_b(0)`` and a constant ``tau_ex``
-is co-simulated twice by the project's master on the FMU files of the build, the code the FMUs run:
+is co-simulated three times by the project's master on the FMU files of the build, the code the FMUs run:
 
 - **run A**, *matched, augmenting function off*: plant and controller share the sample's body
   parameters, the plant has no friction, ``tau_ex`` is constant, and ``controller.Tf = 0`` switches
   ``v`` off, so ``S(0) = c theta_b(0)`` starts outside the boundary layer and the loop must reach
   it. Then ``tau_d = (tau_ex, 0)`` is constant (eq. 7); the observer's error decays and Assumption 1
-  holds from some ``t1`` on, measured: the setting of Theorem 2.
+  holds from some ``t1`` on, measured: the setting of Theorem 2, and of the observer's decay certificate
+  (eqs. 11-12, the LMI of :mod:`verification.lmi` for the run's nominal model).
 - **run B**, *the paper's design*: the sample's body on the true plant of Table 2 (friction included)
   under the paper's controller with its nominal model, ``tau_ex`` of eq. (31), the cubic on.
+- **run C**, run B *without* ``tau_ex``, for 5 of the wheel's time constants ``Q/Dw`` (eq. 30): Theorem 3's
+  decay of ``theta_w'``.
 
 What is measured comes from the FMUs' outputs: ``S`` from ``controller.S``, the state from the plant,
 ``u`` and ``tau_d_hat`` from the controller. The checker's equations are those written in
@@ -39,8 +42,11 @@ from mwip_cosim.master import CosimError
 from mwip_cosim.scenario.box import DEFAULT_BOX, UncertaintyBox, draw_samples
 
 from .claims import FAILS, HOLDS, HOLDS_ON_DOMAIN, INCONCLUSIVE, Claim, Premise
+from .lmi import Certificate, certify
 from .profiles import Profile
+from .simulation import Run, internal_measures, internal_premises, p_norm, theta_w_decays, wheel_horizon
 from .symbolic import numeric_model
+from .variant import DEFAULTS
 
 #: Run A's horizon [s]: 1.5 times the reaching time eq. (29) gives at t = 0 with tau_tilde = 0, plus 2 s for
 #: the observer's transient, within these limits (:func:`horizon_a`); the claims check that it was enough.
@@ -57,6 +63,8 @@ REL_TOL = 1e-3
 #: same instant): rounding only.
 IDENTITY_TOL = 1e-8
 CONFIDENCE = 0.95
+#: A sample's outcome where the claim's premises were not met there.
+NOT_APPLICABLE = "not applicable"
 
 
 def clopper_pearson_lower(k: int, n: int, confidence: float = CONFIDENCE) -> float:
@@ -104,7 +112,7 @@ def box_ranges(box: UncertaintyBox) -> dict[str, tuple[str, float, float, str]]:
 
 
 def run_parameters(sample: Mapping[str, float], base: Mapping[str, float] | None = None) -> dict[str, dict[str, float]]:
-    """The FMU parameters of runs A and B for one sample.
+    """The FMU parameters of runs A, B and C for one sample.
 
     Parameters
     ----------
@@ -117,7 +125,7 @@ def run_parameters(sample: Mapping[str, float], base: Mapping[str, float] | None
     Returns
     -------
     dict
-        ``{"A": {...}, "B": {...}}``, FMU variable to value.
+        ``{"A": {...}, "B": {...}, "C": {...}}``, FMU variable to value.
     """
     body = {name: float(sample[name]) for name in ("mb", "Ib", "l")}
     matched = {f"plant.{n}": v for n, v in body.items()} | {f"controller.{n}": v for n, v in body.items()}
@@ -140,6 +148,13 @@ def run_parameters(sample: Mapping[str, float], base: Mapping[str, float] | None
             **base,
             **{f"plant.{n}": v for n, v in body.items()},
             "plant.theta_b0": float(sample["theta_b0"]),
+        },
+        # Theorem 3 without the disturbance: run B with tau_ex = 0, as long as the wheel needs (horizon_c).
+        "C": {
+            **base,
+            **{f"plant.{n}": v for n, v in body.items()},
+            "plant.theta_b0": float(sample["theta_b0"]),
+            "plant.tau_ex_amplitude": 0.0,
         },
     }
 
@@ -167,6 +182,22 @@ def horizon_a(parameters: Mapping[str, float], gains: TsmcNdoGains = TSMC_NDO_GA
     reach = max(abs(gains.c * tb0) - gains.phi, 0.0) * A / k
     lo, hi = HORIZON_A_LIMITS
     return round(min(max(1.5 * reach + 2.0, lo), hi), 3)
+
+
+def horizon_c(parameters: Mapping[str, float]) -> float:
+    """Run C's horizon: 5 of the wheel's slowest time constants after 5 s, and 10 s (:func:`wheel_horizon`).
+
+    Parameters
+    ----------
+    parameters : mapping
+        Run C's FMU parameters.
+
+    Returns
+    -------
+    float
+        The horizon [s].
+    """
+    return wheel_horizon(_plant_of({**DEFAULTS, **parameters}, TRUE), 10.0)
 
 
 def _plant_of(parameters: Mapping[str, float], base: MwipParams) -> MwipParams:
@@ -222,6 +253,7 @@ def _measure(
         "gamma_rate": -gains.gamma / A[:-1],
         "a1": (np.abs(tilde[:, 0]) <= gains.d1) & (np.abs(tilde[:, 1]) <= gains.d2),
         "A": A,
+        "tilde": tilde,
     }
 
 
@@ -323,6 +355,68 @@ def _ultimate(result: Mapping[str, np.ndarray], m: dict, gains: TsmcNdoGains, t_
     }
 
 
+def _observer(t: np.ndarray, m: dict, cert: Certificate, gains: TsmcNdoGains) -> dict:
+    """Run A's observer error against the LMI's decay bound, and the time it enters Assumption 1's box.
+
+    Run A is matched and frictionless with a constant ``tau_ex``: ``tau_d = (tau_ex, 0)`` is constant (eq. 7),
+    so the error dynamics (11)-(12) are homogeneous and the certificate ``(P, alpha)`` of the run's nominal
+    model bounds ``|tau_tilde(t)|_P <= |tau_tilde(0)|_P e^(-alpha t)``. The error is measured: the true lumped
+    disturbance (eq. 8, from the plant's acceleration) minus the FMU's estimate. From the bound,
+    ``|tau_tilde_i| <= |tau_tilde|_P / sqrt(lambda_min(P)) <= min(d1, d2)`` from
+    ``t_A1 = ln(|tau_tilde(0)|_P / (sqrt(lambda_min) min(d1, d2))) / alpha`` on: Assumption 1 must hold from then.
+    """
+    out: dict = {"observer_certified": bool(cert.certified), "observer_certificate": cert.message}
+    if not cert.certified:
+        return out
+    P, alpha = np.array(cert.P), float(cert.alpha)
+    tt = t[: len(m["tilde"])] - t[0]
+    v = p_norm(P, m["tilde"])
+    decay = np.exp(-alpha * tt)
+    # Four decades: below, the sampled observer's rounding floor dominates; the run must last that long.
+    window = decay > 1e-4
+    out.update(observer_alpha=alpha, tau_tilde0_P_norm=float(v[0]), observer_window_covered=bool(not window[-1]))
+    if not v[0] > 1e-9 or not out["observer_window_covered"]:
+        out["observer_applicable"] = False
+        return out
+    ratio = v[window][1:] / (v[0] * decay[window][1:])  # from the first step on (1 at t = 0 by construction)
+    d = min(gains.d1, gains.d2)
+    lam_min = float(np.linalg.eigvalsh(P).min())
+    predicted = max(math.log(v[0] / (math.sqrt(lam_min) * d)) / alpha, 0.0) if d > 0 else math.inf
+    bad = np.flatnonzero(~m["a1"])
+    measured = 0.0 if not bad.size else (float(tt[bad[-1] + 1]) if bad[-1] + 1 < len(tt) else None)
+    out.update(
+        observer_applicable=True,
+        observer_window_s=float(tt[window][-1]),
+        max_ratio_to_decay_bound=float(ratio.max()),
+        median_ratio_to_decay_bound=float(np.median(ratio)),
+        assumption1_predicted_from_s=predicted,
+        assumption1_measured_from_s=measured,
+    )
+    return out
+
+
+def _accelerations(result: Mapping[str, np.ndarray], plant: MwipParams, tau_ex: np.ndarray) -> dict:
+    """The true plant's accelerations at ``t_k+`` and ``t_k+1-`` (eq. 4 of :func:`verification.symbolic.numeric_model`,
+    ``u_k`` held) and the states: the signals of :func:`verification.simulation.internal_measures`."""
+    eq = numeric_model()
+    k = inertia(plant)
+    tb, ww, wb, u = (np.asarray(result[n]) for n in ("plant.theta_b", "plant.omega_w", "plant.omega_b", "controller.u"))
+    aw, ab = eq["accelerations"](tb, wb, ww, k.m11, k.m12, k.m22, k.Gb, plant.Dw, plant.Db, u + tau_ex)
+    # At t_k+1-, the end of each step, under the torque u_k held over it.
+    end = slice(1, None)
+    _, ab_end = eq["accelerations"](
+        tb[end], wb[end], ww[end], k.m11, k.m12, k.m22, k.Gb, plant.Dw, plant.Db, u[:-1] + tau_ex[end]
+    )
+    return {
+        "theta_b": tb,
+        "omega_w": ww,
+        "omega_b": wb,
+        "alpha_w": np.asarray(aw),
+        "alpha_b": np.asarray(ab),
+        "alpha_b_right": np.asarray(ab_end),
+    }
+
+
 def _run_a(fmus_dir: str, parameters: Mapping[str, float], tau_ex: float, gains: TsmcNdoGains) -> dict:
     from mwip_cosim.scenario import simulate_closed_loop
 
@@ -346,23 +440,34 @@ def _run_a(fmus_dir: str, parameters: Mapping[str, float], tau_ex: float, gains:
     kh = inertia(nominal)
     rec.update(_lyapunov_and_reaching(cols, m, gains, A_max=kh.m11 * kh.m22))  # A of (17) is largest at cos = 0
     rec.update(_ultimate(cols, m, gains, rec["t_reach"]))
+    # The observer's certificate for this run's nominal model, on the upright range the run stays in.
+    rec.update(_observer(cols["time"], m, certify(gains.X, math.pi / 2, nominal), gains))
     return rec
 
 
-def _run_b(fmus_dir: str, parameters: Mapping[str, float]) -> dict:
+def _run_balanced(fmus_dir: str, parameters: Mapping[str, float], horizon: float) -> dict:
+    """Runs B and C: the paper's design on the sample's plant; balance, and eq. (30) along the run."""
     from mwip_cosim.scenario import simulate_closed_loop
 
-    b = simulate_closed_loop(fmus_dir, "tsmc-ndo", stop_time=HORIZON_B, step=STEP, parameters=parameters)
-    tb = np.asarray(b["plant.theta_b"])
+    b = simulate_closed_loop(fmus_dir, "tsmc-ndo", stop_time=horizon, step=STEP, parameters=parameters)
+    t, tb = np.asarray(b["time"]), np.asarray(b["plant.theta_b"])
     fallen = np.asarray(b["plant.fallen"]).astype(bool)
-    return {
+    rec = {
         "completed": bool(b.completed),
         "balanced": bool(b.completed and not fallen.any()),
         "max_abs_theta_b": float(np.abs(tb).max()),
         "abs_theta_b_at_end": float(abs(tb[-1])),
-        "t_fall": float(b["time"][np.argmax(fallen)]) if fallen.any() else None,
+        "t_fall": float(t[np.argmax(fallen)]) if fallen.any() else None,
         "message": b.message or "",
+        "horizon_s": horizon,
     }
+    if rec["balanced"]:
+        full = {**DEFAULTS, **parameters}
+        plant = _plant_of(full, TRUE)
+        amplitude, omega, phase = (full[f"plant.tau_ex_{n}"] for n in ("amplitude", "omega", "phase"))
+        tau_ex = amplitude * np.sin(omega * t + phase)  # eq. (31) at the samples (u_k is held, tau_ex is not)
+        rec["internal"] = internal_measures(Run(t, _accelerations(b, plant, tau_ex)), plant)
+    return rec
 
 
 def evaluate_sample(
@@ -372,7 +477,7 @@ def evaluate_sample(
     overrides: Mapping[str, float] | None = None,
     base: Mapping[str, float] | None = None,
 ) -> dict:
-    """Runs A and B of one sample through the FMUs (runs in a dask worker when asked): the measurements.
+    """Runs A, B and C of one sample through the FMUs (runs in a dask worker when asked): the measurements.
 
     Parameters
     ----------
@@ -383,7 +488,7 @@ def evaluate_sample(
     gains : TsmcNdoGains, optional
         The gains the claims speak of, in eq. (29)'s right-hand side (the FMUs' start values by default).
     overrides : mapping, optional
-        FMU parameters set on top of both runs' (``{"controller.d1": 0.0}``). Given without the matching
+        FMU parameters set on top of every run's (``{"controller.d1": 0.0}``). Given without the matching
         ``gains``, they plant a law that is not the one the claims check: the tests use it.
     base : mapping, optional
         FMU parameters under the sample's (:func:`run_parameters`): a variant's, with the matching ``gains``.
@@ -391,14 +496,16 @@ def evaluate_sample(
     Returns
     -------
     dict
-        The sample, the parameters of each run, ``A`` (Lyapunov, reaching and ultimate-bound measurements)
-        and ``B`` (balance); a run the master refused has ``error`` in place of its measurements.
+        The sample, the parameters of each run, ``A`` (Lyapunov, reaching, ultimate-bound and observer
+        measurements), ``B`` (balance, eq. 30) and ``C`` (eq. 30 without ``tau_ex``); a run the master refused
+        has ``error`` in place of its measurements.
     """
     parameters = {run: {**values, **(overrides or {})} for run, values in run_parameters(sample, base).items()}
     record: dict = {"sample": dict(sample), "parameters": parameters}
     for name, run in (
         ("A", lambda: _run_a(fmus_dir, parameters["A"], float(sample["tau_ex"]), gains)),
-        ("B", lambda: _run_b(fmus_dir, parameters["B"])),
+        ("B", lambda: _run_balanced(fmus_dir, parameters["B"], HORIZON_B)),
+        ("C", lambda: _run_balanced(fmus_dir, parameters["C"], horizon_c(parameters["C"]))),
     ):
         try:
             record[name] = run()
@@ -494,15 +601,17 @@ def _box_claim(
 ) -> Claim:
     """The verdict over the box: the samples that meet the premises, how many hold, the Clopper-Pearson bound."""
     n_total = len(records)
-    judged, skipped, broken = [], [], []
+    judged, skipped, broken, outcomes = [], [], [], []
     for r in records:
         ok, why = applies(r)
         if not ok:
             skipped.append({"sample": r["sample"].get("sample"), "why": why})
+            outcomes.append(NOT_APPLICABLE)
             continue
         judged.append(r)
         if not holds(r):
             broken.append(r)
+        outcomes.append(FAILS if broken and broken[-1] is r else HOLDS)
     k, n = len(judged) - len(broken), len(judged)
     share = _share(k, n)
     if n and not broken:
@@ -531,6 +640,8 @@ def _box_claim(
             "box_share": share,
             "box": records[0].get("box") if records else None,
             "not_applicable": skipped,
+            # Per sample, in sample order: holds, fails, or not applicable (its premises not met).
+            "per_sample": outcomes,
         },
         counterexample={"sample": worst["sample"], "A": worst.get("A"), "B": worst.get("B")} if worst else None,
         premises=[Premise(premise_name, n > 0, f"{n} of {n_total} samples")],
@@ -539,7 +650,7 @@ def _box_claim(
 
 
 def _run_ok(r: dict, run: str = "A") -> tuple[bool, str]:
-    rec = r[run]
+    rec = r.get(run) or {"error": f"no run {run} in the record"}
     if "error" in rec:
         return False, f"run {run}: {rec['error']}"
     if not rec["completed"] and rec.get("t_fall") is None:
@@ -746,15 +857,134 @@ def claim_balance_box(records: Sequence[dict]) -> Claim:
     )
 
 
+def claim_observer_convergence_fmu(records: Sequence[dict]) -> Claim:
+    """The FMU's observer error decays at the certified rate, and enters Assumption 1's box when the bound says.
+
+    Parameters
+    ----------
+    records : sequence of dict
+        From :func:`run_box`.
+
+    Returns
+    -------
+    Claim
+        The verdict.
+    """
+
+    def applies(r: dict) -> tuple[bool, str]:
+        ok, why = _run_ok(r)
+        if not ok:
+            return ok, why
+        a = r["A"]
+        if not a.get("observer_certified"):
+            return False, f"no decay certificate for this nominal model: {a.get('observer_certificate', '')}"
+        if not a.get("observer_applicable"):
+            return False, "tau_tilde(0) = 0, or the run ended before the bound fell four decades"
+        return True, ""
+
+    def holds(r: dict) -> bool:
+        a = r["A"]
+        entered = a["assumption1_measured_from_s"]
+        return a["max_ratio_to_decay_bound"] <= 1.0 + REL_TOL and (
+            entered is not None and entered <= a["assumption1_predicted_from_s"] + STEP
+        )
+
+    judged = [r["A"] for r in records if applies(r)[0]]
+    return _box_claim(
+        "observer_convergence_fmu",
+        "Through the FMUs, with tau_d constant (run A: matched, frictionless, constant tau_ex): the observer "
+        "error, the true lumped disturbance of eq. (8) minus the FMU's tau_d_hat, decays as the LMI certificate "
+        "(P, alpha) of the run's nominal model says, |tau_tilde(t)|_P <= |tau_tilde(0)|_P e^(-alpha t) (to "
+        f"{REL_TOL:g}, over four decades), and Assumption 1 holds from the time that bound gives on",
+        "(11)-(12), (14)-(15), Assumption 1 (24)",
+        records,
+        applies,
+        holds,
+        {
+            "alpha": _spread([a["observer_alpha"] for a in judged]),
+            "max_ratio_to_decay_bound": _spread([a["max_ratio_to_decay_bound"] for a in judged]),
+            "median_ratio_to_decay_bound": _spread([a["median_ratio_to_decay_bound"] for a in judged]),
+            "assumption1_from_s": [
+                {"predicted": a["assumption1_predicted_from_s"], "measured": a["assumption1_measured_from_s"]}
+                for a in judged
+            ],
+            "tolerance": REL_TOL,
+        },
+        "some sample's run A has a certified observer and a non-zero initial error",
+    )
+
+
+def claim_internal_dynamics_fmu(records: Sequence[dict], gains: TsmcNdoGains = TSMC_NDO_GAINS) -> Claim:
+    """Theorem 3 through the FMUs: ``theta_w'`` decays without ``tau_ex`` (run C), bounded by eq. (30) in B and C.
+
+    Parameters
+    ----------
+    records : sequence of dict
+        From :func:`run_box`.
+    gains : TsmcNdoGains, optional
+        ``phi`` and ``c`` (the layer ``theta_b`` settles in).
+
+    Returns
+    -------
+    Claim
+        The verdict.
+    """
+
+    def applies(r: dict) -> tuple[bool, str]:
+        for run in ("B", "C"):
+            ok, why = _run_ok(r, run)
+            if not ok:
+                return ok, why
+            if not r[run]["balanced"]:
+                return False, f"run {run} fell at t = {r[run]['t_fall']} s: Theorem 3 is about a balanced loop"
+        unmet = [p for p in internal_premises({"C": r["C"]["internal"]}, r["C"]["internal"], gains) if not p.met]
+        return (False, f"premise not met: {unmet[0].name} ({unmet[0].detail})") if unmet else (True, "")
+
+    def holds(r: dict) -> bool:
+        b, c = r["B"]["internal"], r["C"]["internal"]
+        return bool(
+            theta_w_decays(c)
+            and c["comparison_bound_holds"]
+            and b["comparison_bound_holds"]
+            and min(b["min_Q"], c["min_Q"]) > 0
+        )
+
+    judged = [r for r in records if applies(r)[0]]
+    calm = [r["C"]["internal"] for r in judged]
+    return _box_claim(
+        "internal_dynamics_fmu",
+        "Through the FMUs: with tau_ex = 0 (run C) theta_w' decays, within 5 % of its value at 5 s over the last "
+        "10 s after 5 of the wheel's time constants Q/Dw, as Theorem 3 says once theta_b, theta_b' -> 0; in runs B "
+        "(the paper's tau_ex) and C it stays within the comparison bound of Q theta_w'' + Dw theta_w' = P (30), "
+        "Q and P from the true plant's measured motion",
+        "(30), Theorem 3",
+        records,
+        applies,
+        holds,
+        {
+            "run_C_horizon_s": _spread([r["C"]["horizon_s"] for r in judged]),
+            "omega_w_last_10s_over_at_5s": _spread(
+                [c["max_abs_omega_w_last_10s"] / max(abs(c["omega_w_at_5s"]), 1e-300) for c in calm]
+            ),
+            "eq30_residual": _spread([c["eq30_residual"] for c in calm]),
+            "min_Q": _spread([min(r["B"]["internal"]["min_Q"], r["C"]["internal"]["min_Q"]) for r in judged]),
+        },
+        "some sample's runs B and C stay balanced and run C settles and lasts 5 time constants",
+    )
+
+
 __all__ = [
     "box_ranges",
     "claim_balance_box",
+    "claim_internal_dynamics_fmu",
     "claim_lyapunov_decrease_fmu",
+    "claim_observer_convergence_fmu",
     "claim_reaching_time_fmu",
     "claim_ultimate_boundedness_fmu",
     "clopper_pearson_lower",
     "evaluate_sample",
     "horizon_a",
+    "horizon_c",
     "run_box",
     "run_parameters",
 ]

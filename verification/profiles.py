@@ -26,8 +26,9 @@ class Profile:
     box_samples : int
         Sobol samples of the box co-simulated through the FMUs (:mod:`verification.fmu_box`).
     internal_horizon : float
-        Length of the runs of ``internal_dynamics`` [s]; at least 5 of the wheel's time constants Q/Dw
-        (about 12 s), which the claim checks as a premise.
+        Shortest length of the runs of ``internal_dynamics`` [s]; a plant whose wheel is slower gets longer
+        runs (:func:`verification.simulation.wheel_horizon`: 5 of its time constants Q/Dw, about 12 s for
+        Table 2, which the claim checks as a premise).
     figures : bool
         Draw the report's figures (and the LMI rate curve they plot); the mutation run does without.
     """
@@ -42,7 +43,7 @@ class Profile:
 
 PROFILES = {
     # For the mutation run (verification.mutants), which repeats the whole verification once per mutant.
-    "quick": Profile("quick", max_examples=150, simulations=2, box_samples=2, internal_horizon=65.0, figures=False),
+    "quick": Profile("quick", max_examples=150, simulations=2, box_samples=2, internal_horizon=10.0, figures=False),
     "ci": Profile("ci", max_examples=400, simulations=4, box_samples=16),
     # 128 of 128: the claim holds on >= 97.7 % of the box with 95 % confidence.
     "thorough": Profile("thorough", max_examples=10_000, simulations=24, box_samples=128),

@@ -109,7 +109,8 @@ def plot_figures(out: Path, figures: dict) -> list[str]:
     out : pathlib.Path
         Directory.
     figures : dict
-        ``paper`` (a Run), ``cosim`` (``t``, ``tilde``, ``S``), ``cases`` (reaching runs), ``lmi_curve``.
+        ``paper`` (a Run), ``cosim`` (``t``, ``tilde``, ``S``), ``cases`` (reaching runs), ``lmi_curve``; and
+        ``box_claims`` (the FMU claims' dicts) with ``box_records`` (:func:`verification.fmu_box.run_box`).
 
     Returns
     -------
@@ -162,6 +163,9 @@ def plot_figures(out: Path, figures: dict) -> list[str]:
     atomic_savefig(fig, out / "reaching_time.png", dpi=110)
     names.append("reaching_time.png")
 
+    if figures.get("box_claims") and figures.get("box_records"):
+        names.append(_plot_box(out, figures["box_claims"], figures["box_records"], plt))
+
     curve = np.array(figures["lmi_curve"])
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
     ax.plot(curve[:, 0], curve[:, 1], "o-")
@@ -175,6 +179,45 @@ def plot_figures(out: Path, figures: dict) -> list[str]:
     atomic_savefig(fig, out / "lmi_rate.png", dpi=110)
     names.append("lmi_rate.png")
     return names
+
+
+def _plot_box(out: Path, claims: list[dict], records: list[dict], plt) -> str:
+    """``box.png``: each FMU claim's outcome per Sobol sample, and the measured-to-bound ratios behind them."""
+    from matplotlib.colors import ListedColormap
+
+    outcomes = ("holds", "fails", "not applicable")
+    grid = np.array([[outcomes.index(o) for o in c["evidence"]["per_sample"]] for c in claims])
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), constrained_layout=True, height_ratios=(1, 1.3))
+    top.imshow(grid, aspect="auto", cmap=ListedColormap(["#1a7f37", "#cf222e", "#d0d7de"]), vmin=0, vmax=2)
+    top.set_yticks(range(len(claims)), [c["id"] for c in claims], fontsize=8)
+    top.set_xticks(range(grid.shape[1]), [str(r["sample"].get("sample", i)) for i, r in enumerate(records)], fontsize=7)
+    top.set(
+        xlabel="Sobol sample",
+        title="Claims through the FMUs over the box: green holds, red fails, grey premise not met",
+    )
+    series = {
+        "t_r / envelope of (29), run A": [r["A"].get("ratio_to_envelope") for r in records],
+        "t_r / Theorem 2's bound, run A": [r["A"].get("ratio_to_global_bound") for r in records],
+        "max |tau_tilde|_P / LMI bound, run A": [r["A"].get("max_ratio_to_decay_bound") for r in records],
+        "|theta_w'| late / 5 % of at 5 s, run C": [
+            r["C"]["internal"]["max_abs_omega_w_last_10s"] / (0.05 * abs(r["C"]["internal"]["omega_w_at_5s"]))
+            if "internal" in (r.get("C") or {}) and r["C"]["internal"]["omega_w_at_5s"]
+            else None
+            for r in records
+        ],
+    }
+    x = np.arange(len(records))
+    for i, (label, values) in enumerate(series.items()):
+        y = np.array([np.nan if v is None else v for v in values], dtype=float)
+        bottom.plot(x + 0.1 * (i - 1.5), y, "o", ms=4, label=label)
+    bottom.set_xticks(x, [str(r["sample"].get("sample", i)) for i, r in enumerate(records)], fontsize=7)
+    bottom.axhline(1.0, color="k", lw=0.8, ls=":")
+    bottom.set_yscale("log")
+    bottom.set(xlabel="Sobol sample", ylabel="measured / bound (<= 1: within)", title="What the verdicts rest on")
+    bottom.legend(fontsize=7, ncols=2)
+    bottom.grid(alpha=0.3, which="both", axis="y")
+    atomic_savefig(fig, out / "box.png", dpi=110)
+    return "box.png"
 
 
 def markdown(summary: dict, figures: list[str]) -> str:

@@ -16,7 +16,9 @@ from .bounds import claim_a_positive, claim_q_positive
 from .claims import INCONCLUSIVE, Claim
 from .fmu_box import (
     claim_balance_box,
+    claim_internal_dynamics_fmu,
     claim_lyapunov_decrease_fmu,
+    claim_observer_convergence_fmu,
     claim_reaching_time_fmu,
     claim_ultimate_boundedness_fmu,
     run_box,
@@ -34,6 +36,7 @@ from .simulation import (
     paper_run,
     reaching_cases,
     sgn_surface_evidence,
+    wheel_horizon,
 )
 from .symbolic import claim_surface_dynamics_eq29
 from .variant import Variant, VariantView
@@ -55,6 +58,8 @@ CLAIM_IDS = (
     "reaching_time_fmu",
     "ultimate_boundedness_fmu",
     "balance_box",
+    "observer_convergence_fmu",
+    "internal_dynamics_fmu",
 )
 
 #: The inputs each claim's check reads (keys of :data:`verification.variant.INPUTS`): a check sees only
@@ -76,6 +81,8 @@ CLAIM_INPUTS: dict[str, tuple[str, ...]] = {
     "reaching_time_fmu": ("box", "box_fmu_parameters", "gains"),
     "ultimate_boundedness_fmu": ("box", "box_fmu_parameters", "gains"),
     "balance_box": ("box", "box_fmu_parameters", "gains"),
+    "observer_convergence_fmu": ("box", "box_fmu_parameters", "gains"),
+    "internal_dynamics_fmu": ("box", "box_fmu_parameters", "gains"),
 }
 
 DEFAULT_OUT = Path("reports") / "verification"
@@ -273,7 +280,7 @@ def verify(
     )
 
     def internal(v: VariantView) -> Claim:
-        horizon = prof.internal_horizon
+        horizon = wheel_horizon(v.plant, prof.internal_horizon)
         scenario = Scenario(horizon, PAPER.step, v.x0, v.disturbance, plant=v.plant, nominal=v.nominal)
         runs = [
             inprocess_run(horizon, d, scenario=scenario, gains=v.gains, max_substep=v.max_substep)
@@ -294,7 +301,7 @@ def verify(
         columns = {name: result[name] for name in result.names}
         _, tilde = sampled_disturbance(result["time"], columns, v.plant, v.nominal, v.disturbance)
         cosim.update(t=result["time"], tilde=tilde, S=result["controller.S"])
-        claim = claim_assumption1_paper_scenario(result["time"], tilde, v.gains)
+        claim = claim_assumption1_paper_scenario(result["time"], tilde, v.gains, result["plant.theta_b"])
         # What the observer's ultimate bound (observer_convergence) predicted for this measurement.
         observer = next(c for c in claims if c.id == "observer_convergence")
         claim.evidence["observer_ultimate_bound"] = observer.evidence.get("ultimate_bound_and_assumption1")
@@ -316,11 +323,15 @@ def verify(
     timed("reaching_time_fmu", lambda v: claim_reaching_time_fmu(box_run(v)))
     timed("ultimate_boundedness_fmu", lambda v: claim_ultimate_boundedness_fmu(box_run(v), v.gains))
     timed("balance_box", lambda v: claim_balance_box(box_run(v)))
+    timed("observer_convergence_fmu", lambda v: claim_observer_convergence_fmu(box_run(v)))
+    timed("internal_dynamics_fmu", lambda v: claim_internal_dynamics_fmu(box_run(v), v.gains))
     assert [c.id for c in claims] == list(CLAIM_IDS)
     if prof.figures and not raised and paper_runs:
         figures.update(
             paper=paper_runs[0], cosim=cosim, cases=cases, lmi_curve=lmi_result["curve"], gains=variant.gains
         )
+        box_claims = [c.to_dict() for c in claims if "per_sample" in c.evidence]
+        figures.update(box_claims=box_claims, box_records=box_records)
     summary = {
         "claims": [c.to_dict() for c in claims],
         "profile": prof.name,

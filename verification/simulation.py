@@ -189,17 +189,37 @@ def inprocess_run(
     col = {name.split(".")[-1]: out[:, i] for i, name in enumerate(COLUMNS)}
     plant = scenario.plant
     k = inertia(plant)
-    acc = np.array(
-        [
-            accelerations(k, plant.Dw, plant.Db, tb, ww, wb, u + external_torque(float(t), *disturbance))
-            for t, tb, ww, wb, u in zip(col["time"], col["theta_b"], col["omega_w"], col["omega_b"], col["u"])
-        ]
-    )
-    col["alpha_w"], col["alpha_b"] = acc.T
+    t, tb, ww, wb, u = (col[n] for n in ("time", "theta_b", "omega_w", "omega_b", "u"))
+
+    def acc(i: slice, held: np.ndarray) -> np.ndarray:
+        return np.array(
+            [
+                accelerations(k, plant.Dw, plant.Db, *x, uk + external_torque(float(tk), *disturbance))
+                for tk, *x, uk in zip(t[i], tb[i], ww[i], wb[i], held)
+            ]
+        )
+
+    col["alpha_w"], col["alpha_b"] = acc(slice(None), u).T
+    # At the end of each step, under the torque held over it.
+    col["alpha_b_right"] = acc(slice(1, None), u[:-1])[:, 1]
     return Run(col.pop("time"), col)
 
 
-def _p_norm(P: np.ndarray, v: np.ndarray) -> np.ndarray:
+def p_norm(P: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``|v|_P = sqrt(v^T P v)`` of each row of ``v`` (the observer error's norm of the LMI certificate).
+
+    Parameters
+    ----------
+    P : numpy.ndarray
+        ``(2, 2)``, positive definite.
+    v : numpy.ndarray
+        ``(n, 2)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n,)``.
+    """
     return np.sqrt(np.einsum("ij,jk,ik->i", v, P, v))
 
 
@@ -263,7 +283,7 @@ def claim_observer_convergence(
         t = t[: y.shape[0]]
         run = with_disturbance(loop, t, y)
         tilde = np.column_stack([run.signals["tau_tilde1"], run.signals["tau_tilde2"]])
-        v = _p_norm(P, tilde)
+        v = p_norm(P, tilde)
         ratio = v / (v[0] * np.exp(-alpha * t))
         mask = np.exp(-alpha * t) > 1e-4  # four decades; below, the integrator's error floor dominates
         worst = float(ratio[mask].max()) if diverged is None else float("inf")
@@ -282,7 +302,7 @@ def claim_observer_convergence(
     s, t = paper.signals, paper.t
     tau_d = np.column_stack([s["tau_d1"], s["tau_d2"]])
     tilde = np.column_stack([s["tau_tilde1"], s["tau_tilde2"]])
-    v = _p_norm(P, tilde)
+    v = p_norm(P, tilde)
     ultimate, comparison_ok, worst_excess = 0.0, True, -float("inf")
     Tf = gains.Tf
     for lo, hi in ((0.0, Tf), (Tf, t[-1])):  # tau_d jumps at Tf, where v'' does
@@ -290,7 +310,7 @@ def claim_observer_convergence(
         if m.sum() < 3:
             continue
         ts, vs = t[m], v[m]
-        rate = _p_norm(P, np.gradient(tau_d[m], ts, axis=0))
+        rate = p_norm(P, np.gradient(tau_d[m], ts, axis=0))
         w = np.empty_like(vs)
         w[0] = vs[0]
         for i in range(1, len(ts)):  # exact for piecewise-linear forcing: w' = -alpha w + rate
@@ -786,7 +806,7 @@ def claim_finite_time_convergence(
     )
 
 
-def internal_p(run: Run, plant: MwipParams = TRUE) -> tuple[np.ndarray, np.ndarray]:
+def internal_p(run: Run, plant: MwipParams = TRUE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``Q`` and ``P`` of eq. (30) along a run: the second row of eq. (3), true parameters.
 
     ``Q theta_w'' + Dw theta_w' = P`` with ``Q = m11 + m12 cos theta_b`` and
@@ -795,20 +815,174 @@ def internal_p(run: Run, plant: MwipParams = TRUE) -> tuple[np.ndarray, np.ndarr
     Parameters
     ----------
     run : Run
-        With the true accelerations.
+        With the true accelerations: ``alpha_b`` at each sample, and for a sampled loop ``alpha_b_right``, the
+        one at the end of each step under the torque held over it (``P`` jumps where the torque does).
     plant : MwipParams, optional
         True parameters.
 
     Returns
     -------
     Q, P : numpy.ndarray
-        Along the run.
+        At the samples (``P`` under the torque from the sample on).
+    P_end : numpy.ndarray
+        ``P`` at the end of each step, under the torque held over it (one fewer); ``P[1:]`` when the run has
+        no ``alpha_b_right`` (a continuous run, no jumps).
     """
     k = inertia(plant)
     tb, wb, ab = run.signals["theta_b"], run.signals["omega_b"], run.signals["alpha_b"]
+
+    def p_of(tb: np.ndarray, wb: np.ndarray, ab: np.ndarray) -> np.ndarray:
+        return -(k.m22 + k.m12 * np.cos(tb)) * ab + k.Gb * np.sin(tb) + k.m12 * wb**2 * np.sin(tb)
+
     Q = k.m11 + k.m12 * np.cos(tb)
-    P = -(k.m22 + k.m12 * np.cos(tb)) * ab + k.Gb * np.sin(tb) + k.m12 * wb**2 * np.sin(tb)
-    return Q, P
+    P = p_of(tb, wb, ab)
+    right = run.signals.get("alpha_b_right")
+    return Q, P, (P[1:] if right is None else p_of(tb[1:], wb[1:], right))
+
+
+def internal_measures(run: Run, plant: MwipParams = TRUE) -> dict:
+    """Eq. (30) along one run: its residual, the comparison bound on ``|theta_w'|`` from 5 s, and what settles.
+
+    Parameters
+    ----------
+    run : Run
+        With the true accelerations ``alpha_w``, ``alpha_b`` at the samples.
+    plant : MwipParams, optional
+        True parameters (``Q``, ``P`` of eq. 30 and ``Dw``).
+
+    Returns
+    -------
+    dict
+        ``eq30_residual``, ``omega_w_at_5s``, ``max_abs_omega_w_last_10s``, ``comparison_bound_holds``,
+        ``ultimate_bound_sup_P_over_Dw_after_5s``, ``min_Q``, ``decay_rate_Dw_over_max_Q``, ``horizon_s``,
+        ``max_abs_theta_b`` and ``max_abs_theta_b_last_10s``.
+    """
+    Q, P, P_end = internal_p(run, plant)
+    # Residual of eq. (30) along the run: an independent check of the decomposition.
+    residual = float(np.max(np.abs(Q * run.signals["alpha_w"] + plant.Dw * run.signals["omega_w"] - P)))
+    t, w = run.t, np.abs(run.signals["omega_w"])
+    start = min(int(np.searchsorted(t, 5.0)), len(t) - 1)
+    bound = np.empty(len(t) - start)
+    bound[0] = w[start]
+    Dw = plant.Dw
+    for i in range(1, len(bound)):
+        # d|x|/dt <= (|P| - Dw |x|) / Q: per interval, the comparison solution towards p / Dw with the
+        # slower Q while it decays and the faster Q while it grows, so it stays an upper bound. Without
+        # friction (Dw = 0) it is the limit, |x| growing by at most the integral of |P| / Q. Over a step
+        # P is the one under the held torque, at both ends of the step.
+        j = start + i
+        p = max(abs(P[j - 1]), abs(P_end[j - 1]))
+        dt = t[j] - t[j - 1]
+        if Dw > 0:
+            target = p / Dw
+            q = max(Q[j - 1], Q[j]) if bound[i - 1] > target else min(Q[j - 1], Q[j])
+            bound[i] = target + (bound[i - 1] - target) * math.exp(-Dw * dt / q)
+        else:
+            bound[i] = bound[i - 1] + p * dt / min(Q[j - 1], Q[j])
+    excess = float(np.max(w[start:] - bound * (1 + 1e-3) - 1e-9))
+    last = t >= t[-1] - 10.0
+    return {
+        "eq30_residual": residual,
+        "omega_w_at_5s": float(run.signals["omega_w"][start]),
+        "omega_w_at_end": float(run.signals["omega_w"][-1]),
+        "horizon_s": float(t[-1]),
+        "max_abs_omega_w_last_10s": float(w[last].max()),
+        "ultimate_bound_sup_P_over_Dw_after_5s": float(np.abs(P[start:]).max() / Dw) if Dw > 0 else math.inf,
+        "comparison_bound_holds": excess <= 0,
+        "min_Q": float(Q.min()),
+        "decay_rate_Dw_over_max_Q": float(Dw / Q.max()),
+        "max_abs_theta_b": float(np.abs(run.signals["theta_b"]).max()),
+        "max_abs_theta_b_last_10s": float(np.abs(run.signals["theta_b"][last]).max()),
+    }
+
+
+#: The longest run of a check of Theorem 3 [s]: a wheel with almost no friction is reported, not waited for.
+WHEEL_HORIZON_MAX = 300.0
+
+
+def wheel_horizon(plant: MwipParams, at_least: float) -> float:
+    """A horizon for Theorem 3's decay: 5 s, 5 of the wheel's slowest time constants ``max Q / Dw`` (30), 10 s.
+
+    ``Q = m11 + m12 cos(theta_b)`` is at most ``m11 + m12``, so the horizon covers 5 time constants whatever
+    the run does (the premise of :func:`internal_premises`), and the last 10 s, where :func:`theta_w_decays`
+    looks, begin 5 time constants after the 5 s from which the decay is judged.
+
+    Parameters
+    ----------
+    plant : MwipParams
+        True parameters.
+    at_least : float
+        The profile's horizon [s].
+
+    Returns
+    -------
+    float
+        The horizon [s], at most :data:`WHEEL_HORIZON_MAX` (without friction, ``at_least``: the premise then fails).
+    """
+    k = inertia(plant)
+    if plant.Dw <= 0:
+        return at_least
+    return round(min(max(at_least, 15.0 + 5.0 * (k.m11 + abs(k.m12)) / plant.Dw), WHEEL_HORIZON_MAX), 3)
+
+
+def internal_premises(runs: dict[str, dict], calm: dict, gains: TsmcNdoGains) -> list[Premise]:
+    """Theorem 3's premises, measured: the runs balance, ``theta_b`` settles, the calm run is long enough.
+
+    Theorem 3 speaks of a loop that balances: ``theta_b, theta_b' -> 0`` (here: within the boundary layer's
+    ``phi/c``). A run that fell, or whose body does not settle, says nothing about the wheel's internal
+    dynamics; and the decay of ``theta_w'`` is judged only over 5 of its time constants ``Q/Dw``.
+
+    Parameters
+    ----------
+    runs : dict of str to dict
+        :func:`internal_measures` of each run, by name.
+    calm : dict
+        The run without ``tau_ex`` among them, where the decay is judged.
+    gains : TsmcNdoGains
+        ``phi`` and ``c``.
+
+    Returns
+    -------
+    list of Premise
+        Balanced, settled, long enough.
+    """
+    layer = gains.phi / gains.c
+    tilt = max(r["max_abs_theta_b"] for r in runs.values())
+    late = max(r["max_abs_theta_b_last_10s"] for r in runs.values())
+    rate = calm["decay_rate_Dw_over_max_Q"]
+    return [
+        Premise(
+            "the runs stay balanced (|theta_b| < the fall angle)",
+            tilt < FALL_ANGLE,
+            f"max |theta_b| = {tilt:.3g} rad, fall at {FALL_ANGLE:.3g} rad",
+        ),
+        Premise(
+            "theta_b settles: within phi/c over the last 10 s of the runs (Theorem 3's hypothesis)",
+            late <= layer,
+            f"max |theta_b| over the last 10 s = {late:.3g} rad, phi/c = {layer:.3g} rad",
+        ),
+        Premise(
+            "the run without tau_ex covers at least 5 time constants Q/Dw of the wheel (Dw > 0)",
+            rate > 0 and calm["horizon_s"] >= 5.0 / rate,
+            f"{calm['horizon_s']:g} s against Q/Dw = {1 / rate if rate > 0 else math.inf:.3g} s",
+        ),
+    ]
+
+
+def theta_w_decays(calm: dict) -> bool:
+    """Theorem 3 without ``tau_ex``: ``|theta_w'|`` over the last 10 s within 5 % of its value at 5 s.
+
+    Parameters
+    ----------
+    calm : dict
+        :func:`internal_measures` of the run without ``tau_ex``.
+
+    Returns
+    -------
+    bool
+        Whether it decayed (an absolute floor of 1e-9 rad/s for a wheel that hardly moved).
+    """
+    return calm["max_abs_omega_w_last_10s"] <= max(0.05 * abs(calm["omega_w_at_5s"]), 1e-9)
 
 
 def claim_internal_dynamics(
@@ -833,66 +1007,14 @@ def claim_internal_dynamics(
     Claim
         The verdict.
     """
-    results = {}
-    for name, run in (("tau_ex_zero", calm), ("paper", paper)):
-        Q, P = internal_p(run, plant)
-        # Residual of eq. (30) along the run: an independent check of the decomposition.
-        residual = float(np.max(np.abs(Q * run.signals["alpha_w"] + plant.Dw * run.signals["omega_w"] - P)))
-        t, w = run.t, np.abs(run.signals["omega_w"])
-        start = np.searchsorted(t, 5.0)
-        bound = np.empty(len(t) - start)
-        bound[0] = w[start]
-        for i in range(1, len(bound)):
-            # d|x|/dt <= (|P| - Dw |x|) / Q: per interval, the comparison solution towards p / Dw with the
-            # slower Q while it decays and the faster Q while it grows, so it stays an upper bound.
-            j = start + i
-            p = max(abs(P[j - 1]), abs(P[j]))
-            target = p / plant.Dw
-            q = max(Q[j - 1], Q[j]) if bound[i - 1] > target else min(Q[j - 1], Q[j])
-            bound[i] = target + (bound[i - 1] - target) * math.exp(-plant.Dw * (t[j] - t[j - 1]) / q)
-        excess = float(np.max(w[start:] - bound * (1 + 1e-3) - 1e-9))
-        results[name] = {
-            "eq30_residual": residual,
-            "omega_w_at_5s": float(run.signals["omega_w"][start]),
-            "omega_w_at_end": float(run.signals["omega_w"][-1]),
-            "horizon_s": float(t[-1]),
-            "max_abs_omega_w_last_10s": float(w[t >= t[-1] - 10.0].max()),
-            "ultimate_bound_sup_P_over_Dw_after_5s": float(np.abs(P[start:]).max() / plant.Dw),
-            "comparison_bound_holds": excess <= 0,
-            "min_Q": float(Q.min()),
-            "decay_rate_Dw_over_max_Q": float(plant.Dw / Q.max()),
-        }
-        results[name]["max_abs_theta_b"] = float(np.abs(run.signals["theta_b"]).max())
-        results[name]["max_abs_theta_b_last_10s"] = float(np.abs(run.signals["theta_b"][t >= t[-1] - 10.0]).max())
+    results = {"tau_ex_zero": internal_measures(calm, plant), "paper": internal_measures(paper, plant)}
     calm_r, paper_r = results["tau_ex_zero"], results["paper"]
-    layer = gains.phi / gains.c
-    # Theorem 3 speaks of a loop that balances: theta_b, theta_b' -> 0 (here: within the boundary layer's
-    # phi/c). A run that fell, or whose body does not settle, says nothing about the wheel's internal dynamics.
-    premises = [
-        Premise(
-            "both runs stay balanced (|theta_b| < the fall angle)",
-            max(calm_r["max_abs_theta_b"], paper_r["max_abs_theta_b"]) < FALL_ANGLE,
-            f"max |theta_b| = {max(calm_r['max_abs_theta_b'], paper_r['max_abs_theta_b']):.3g} rad, "
-            f"fall at {FALL_ANGLE:.3g} rad",
-        ),
-        Premise(
-            "theta_b settles: within phi/c over the last 10 s of both runs (Theorem 3's hypothesis)",
-            max(calm_r["max_abs_theta_b_last_10s"], paper_r["max_abs_theta_b_last_10s"]) <= layer,
-            f"max |theta_b| over the last 10 s = "
-            f"{max(calm_r['max_abs_theta_b_last_10s'], paper_r['max_abs_theta_b_last_10s']):.3g} rad, "
-            f"phi/c = {layer:.3g} rad",
-        ),
-        Premise(
-            "the runs cover at least 5 time constants Q/Dw of the wheel",
-            calm_r["horizon_s"] >= 5.0 / calm_r["decay_rate_Dw_over_max_Q"],
-            f"{calm_r['horizon_s']:g} s against Q/Dw = {1 / calm_r['decay_rate_Dw_over_max_Q']:.3g} s",
-        ),
-    ]
+    premises = internal_premises(results, calm_r, gains)
     # Without tau_ex, P -> 0, so theta_w' -> 0 at the rate Dw/Q; with it, theta_w' ends inside sup|P|/Dw.
-    decays = calm_r["max_abs_omega_w_last_10s"] <= 0.05 * abs(calm_r["omega_w_at_5s"])
     bounded = paper_r["max_abs_omega_w_last_10s"] <= paper_r["ultimate_bound_sup_P_over_Dw_after_5s"]
-    ok = decays and bounded and calm_r["comparison_bound_holds"] and paper_r["comparison_bound_holds"]
+    ok = theta_w_decays(calm_r) and bounded and calm_r["comparison_bound_holds"] and paper_r["comparison_bound_holds"]
     ok = ok and paper_r["min_Q"] > 0 and calm_r["min_Q"] > 0
+    rate = calm_r["decay_rate_Dw_over_max_Q"]
     return Claim(
         id="internal_dynamics",
         statement="Internal dynamics Q theta_w'' + Dw theta_w' = P(t) with Q > 0, Dw > 0: theta_w' -> 0 once "
@@ -901,7 +1023,7 @@ def claim_internal_dynamics(
         verdict=HOLDS if ok else FAILS,
         domain=(
             f"{calm_r['horizon_s']:g} s runs of the sampled loop (h = 1 ms). tau_ex = 0: theta_w' decays to zero at "
-            f"the rate Dw/Q of (30) (time constant about {1 / calm_r['decay_rate_Dw_over_max_Q']:.0f} s; "
+            f"the rate Dw/Q of (30) (time constant about {1 / rate if rate > 0 else math.inf:.0f} s; "
             f"|theta_w'| <= {calm_r['max_abs_omega_w_last_10s']:.2g} rad/s over the last 10 s). Under the paper's "
             "persistent tau_ex it does not vanish; it stays within the comparison bound of (30) and ends within "
             f"the ultimate bound sup |P| / Dw = {paper_r['ultimate_bound_sup_P_over_Dw_after_5s']:.3g} rad/s "
@@ -915,7 +1037,7 @@ def claim_internal_dynamics(
 
 
 def claim_assumption1_paper_scenario(
-    t: np.ndarray, tau_tilde: np.ndarray, gains: TsmcNdoGains = TSMC_NDO_GAINS
+    t: np.ndarray, tau_tilde: np.ndarray, gains: TsmcNdoGains = TSMC_NDO_GAINS, theta_b: np.ndarray | None = None
 ) -> Claim:
     """Assumption 1 along the paper's own co-simulated scenario: sup |tau_tilde_i| against d_i.
 
@@ -927,6 +1049,9 @@ def claim_assumption1_paper_scenario(
         ``(n, 2)`` observer error from :func:`mwip_cosim.scenario.metrics.sampled_disturbance`.
     gains : TsmcNdoGains, optional
         ``d1``, ``d2``.
+    theta_b : numpy.ndarray, optional
+        The co-simulated body angle: the premise that the loop balanced, as in the paper's Fig. 2 (a loop
+        that fell is not the paper's scenario; its observer error says nothing of Assumption 1 there).
 
     Returns
     -------
@@ -942,6 +1067,16 @@ def claim_assumption1_paper_scenario(
     violated = np.abs(tau_tilde[:, 0]) > gains.d1
     violated |= np.abs(tau_tilde[:, 1]) > gains.d2
     i = int(np.argmax(np.abs(tau_tilde).max(axis=1)))
+    premises = []
+    if theta_b is not None:
+        tilt = float(np.abs(theta_b).max())
+        premises.append(
+            Premise(
+                "the co-simulated loop stays balanced, as in the paper's Fig. 2",
+                tilt < FALL_ANGLE,
+                f"max |theta_b| = {tilt:.3g} rad, fall at {FALL_ANGLE:.3g} rad",
+            )
+        )
     return Claim(
         id="assumption1_paper_scenario",
         statement="Assumption 1: |tau_tilde_1| <= d1 and |tau_tilde_2| <= d2 along the paper's own scenario",
@@ -969,4 +1104,5 @@ def claim_assumption1_paper_scenario(
             "tau_tilde": [float(tau_tilde[i, 0]), float(tau_tilde[i, 1])],
             "d": [gains.d1, gains.d2],
         },
+        premises=premises,
     )

@@ -15,7 +15,7 @@ plain build; ``mwip-cosim build --verified`` builds, verifies those FMUs and emb
 
 Which verdicts go on which page: the TSMC-NDO controller's page carries every claim of the summary
 (they are all about the TSMC-NDO loop); the plant's page carries the claims about the model
-(``A_positive``, ``Q_positive``, ``internal_dynamics``) and points to the TSMC-NDO page for the rest;
+(``A_positive``, ``Q_positive``, ``internal_dynamics``, ``internal_dynamics_fmu``) and points to the TSMC-NDO page for the rest;
 the TSMC and LQR baselines have no machine verdicts, and their pages say so.
 """
 
@@ -78,11 +78,11 @@ PAGES: dict[str, PageSpec] = {
             ("(31) the external disturbance tau_ex = A sin(w t + p)", "eq-31"),
             ("Table 2: the true parameters", "table-2"),
         ),
-        claims=("A_positive", "Q_positive", "internal_dynamics"),
+        claims=("A_positive", "Q_positive", "internal_dynamics", "internal_dynamics_fmu"),
         claims_note=(
             "The claims about the model: A = det M(q) > 0 and Q = m11 + m12 cos theta_b > 0 are properties of "
             "its mass matrix, internal_dynamics (Theorem 3) is the bounded wheel dynamics of the second row "
-            "of (3) under the TSMC-NDO loop. Every claim, these included, is on the page of "
+            "of (3) under the TSMC-NDO loop, and internal_dynamics_fmu the same through these FMUs over the box. Every claim, these included, is on the page of "
             f"{VERDICTS_PAGE}, with the same provenance."
         ),
     ),
