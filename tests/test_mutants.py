@@ -14,6 +14,15 @@ from verification.mutants import MUTANTS, MutantNotApplicableError, mutation_run
 from verification.mutants import _environment as mutant_environment
 from verification.runner import CLAIM_IDS
 
+#: Claims that no defect in the code the FMUs run can move, each with the reason.
+UNKILLABLE: dict[str, str] = {
+    # Its verdict is already "fails", and the worst sample is t = 0, where the estimate starts at zero by
+    # design and the paper's own tau_ex(0) = 100 N.m gives |tau_tilde_1| of about 105 against d1 = 1: a
+    # defect can only make the observer worse, never bring that sample under d1. A defect that makes the
+    # loop fall later does not move it either: the samples before the fall, t = 0 among them, are judged.
+    "assumption1_paper_scenario": "fails at t = 0 for every observer: tau_d_hat(0) = 0, tau_d(0) ~ 105 N.m",
+}
+
 
 @pytest.mark.parametrize("mutant", MUTANTS, ids=[m.id for m in MUTANTS])
 def test_every_snippet_is_found_exactly_once(mutant):
@@ -75,7 +84,5 @@ def test_every_claim_is_killed_by_some_mutant():
     result = mutation_run()
     assert list(result["baseline"]) == list(CLAIM_IDS)
     assert not any(m["crashed"] for m in result["mutants"]), [m["error"] for m in result["mutants"]]
-    # Every claim, assumption1_paper_scenario included: already "fails" at t = 0, it is moved (to inconclusive)
-    # by the defects that make the paper's loop fall, since a loop that fell is not the paper's scenario.
-    assert result["claims_not_killed"] == [], result
+    assert result["claims_not_killed"] == sorted(UNKILLABLE, key=CLAIM_IDS.index), result
     assert not result["claims_killed_only_by_crash"], result

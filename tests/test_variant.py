@@ -42,7 +42,8 @@ def test_a_variant_changes_what_it_names_and_nothing_else():
     assert v.x0 == (0.0, 0.0, -0.1, 0.0)
     # The default box follows the plant's body (nominal 210.6 to true 300, widened by 20 %).
     assert v.box.mb == pytest.approx((0.8 * 210.6, 1.2 * 300.0))
-    assert v.box_fmu_parameters == {"plant.mb": 300.0, "controller.gamma": 5.0, "controller.c4": 1500.0}
+    # The box's runs sample the plant's body and theta_b(0) themselves.
+    assert v.box_fmu_parameters == {"controller.gamma": 5.0, "controller.c4": 1500.0}
     given = UncertaintyBox.parse("mb=100:200")
     assert Variant.parse({"plant.mb": 300}, given).box == given
 
@@ -95,6 +96,9 @@ def test_dependencies_follow_the_declared_inputs():
         f"controller.c{i}" for i in (1, 2, 3, 4)
     ]
     assert "plant.theta_b0" not in deps["balance_box"] and "plant.theta_b0" in deps["assumption1_paper_scenario"]
+    # With --box, the sampled body is no dependency of the box claims.
+    boxed_deps = Variant.parse({"plant.mb": 300}, UncertaintyBox.default()).depends_on(CLAIM_INPUTS["balance_box"])
+    assert not {"plant.mb", "plant.Ib", "plant.l"} & set(boxed_deps) and "plant.Dw" in boxed_deps
     assert set(deps["assumption1_paper_scenario"]) == set(DEFAULTS)
     # A box given explicitly depends on no parameter.
     boxed = Variant.parse({}, UncertaintyBox.default())
@@ -113,7 +117,11 @@ def test_dependencies_follow_the_declared_inputs():
 def test_reproduce_command_carries_the_variant():
     v = Variant.parse({"controller.gamma": "5", "plant.Dw": 2})
     command = reproduce_command("ci", 7, UncertaintyBox.default(), None, v)
-    assert command.endswith("--set controller.gamma=5.0 --set plant.Dw=2.0")
+    assert command.endswith("--set controller.gamma=5.0 --set plant.Dw=2.0") and "--box" not in command
+    # A box equal to the paper's default, given with a heavier body: without --box the rerun would draw
+    # another box (around the variant's bodies), so the command states it.
+    heavy = Variant.parse({"plant.mb": 350}, UncertaintyBox.default())
+    assert "--box mb=" in reproduce_command("ci", 7, heavy.box, None, heavy)
 
 
 def test_analytic_claims_use_the_variant():

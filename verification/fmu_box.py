@@ -4,14 +4,15 @@ Each point of a scrambled Sobol sample (:func:`mwip_cosim.scenario.box.draw_samp
 sampler) over the body parameters of the verification's box, ``theta_b(0)`` and a constant ``tau_ex``
 is co-simulated three times by the project's master on the FMU files of the build, the code the FMUs run:
 
-- **run A**, *matched, augmenting function off*: plant and controller share the sample's body
-  parameters, the plant has no friction, ``tau_ex`` is constant, and ``controller.Tf = 0`` switches
+- **run A**, *matched, augmenting function off*: the controller's model is the plant (the sample's body,
+  the plant's wheel and g), the plant has no friction, ``tau_ex`` is constant, and ``controller.Tf = 0`` switches
   ``v`` off, so ``S(0) = c theta_b(0)`` starts outside the boundary layer and the loop must reach
   it. Then ``tau_d = (tau_ex, 0)`` is constant (eq. 7); the observer's error decays and Assumption 1
   holds from some ``t1`` on, measured: the setting of Theorem 2, and of the observer's decay certificate
   (eqs. 11-12, the LMI of :mod:`verification.lmi` for the run's nominal model).
-- **run B**, *the paper's design*: the sample's body on the true plant of Table 2 (friction included)
-  under the paper's controller with its nominal model, ``tau_ex`` of eq. (31), the cubic on.
+- **run B**, *the paper's design*: the sample's body on the true plant (friction included) under the
+  controller with its nominal model, ``tau_ex`` of eq. (31), the cubic on (Table 2 and Section 4, or a
+  variant's values).
 - **run C**, run B *without* ``tau_ex``, for 5 of the wheel's time constants ``Q/Dw`` (eq. 30): Theorem 3's
   decay of ``theta_w'``.
 
@@ -37,7 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mwip.core import FALL_ANGLE, NOMINAL, TRUE, TSMC_NDO_GAINS, MwipParams, TsmcNdoGains, inertia
+from mwip.core import FALL_ANGLE, TSMC_NDO_GAINS, MwipParams, TsmcNdoGains, external_torque, inertia
+from mwip.core.validation import nominal_model
 from mwip_cosim.master import CosimError
 from mwip_cosim.scenario.box import DEFAULT_BOX, UncertaintyBox, draw_samples
 
@@ -62,6 +64,9 @@ REL_TOL = 1e-3
 #: Relative tolerance of an identity between measured values (S' of the true plant against eq. (29) at the
 #: same instant): rounding only.
 IDENTITY_TOL = 1e-8
+#: Of ``tau_d`` against ``(tau_ex, 0)`` in run A, relative to ``1 + |tau_ex|`` [N.m]: rounding only (eq. 8
+#: from the measured motion of the matched, frictionless loop).
+CONSTANT_TOL = 1e-6
 CONFIDENCE = 0.95
 #: A sample's outcome where the claim's premises were not met there.
 NOT_APPLICABLE = "not applicable"
@@ -119,8 +124,9 @@ def run_parameters(sample: Mapping[str, float], base: Mapping[str, float] | None
     sample : mapping
         A value of :func:`draw_samples` over :func:`box_ranges`.
     base : mapping, optional
-        FMU parameters under the sample's (a variant's, ``verify --set``): run B keeps all of them but the
-        sampled ones; run A, matched and frictionless with a constant ``tau_ex``, sets its own.
+        FMU parameters under the sample's (a variant's, ``verify --set``): runs B and C keep all of them but
+        the sampled ones; run A, matched (the controller's model is the plant) and frictionless with a constant
+        ``tau_ex``, sets its own.
 
     Returns
     -------
@@ -128,8 +134,10 @@ def run_parameters(sample: Mapping[str, float], base: Mapping[str, float] | None
         ``{"A": {...}, "B": {...}, "C": {...}}``, FMU variable to value.
     """
     body = {name: float(sample[name]) for name in ("mb", "Ib", "l")}
-    matched = {f"plant.{n}": v for n, v in body.items()} | {f"controller.{n}": v for n, v in body.items()}
     base = dict(base or {})
+    # Run A's controller model is the plant itself: the sample's body, and the variant's plant wheel and g.
+    wheel = {n: {**DEFAULTS, **base}[f"plant.{n}"] for n in ("mw", "Iw", "r", "g")}
+    matched = {f"{c}.{n}": v for c in ("plant", "controller") for n, v in {**body, **wheel}.items()}
     return {
         "A": {
             **base,
@@ -165,7 +173,7 @@ def horizon_a(parameters: Mapping[str, float], gains: TsmcNdoGains = TSMC_NDO_GA
     Parameters
     ----------
     parameters : mapping
-        Run A's FMU parameters (``plant.theta_b0`` and the controller's nominal body).
+        Run A's FMU parameters (``plant.theta_b0``, ``plant.omega_b0`` and the controller's nominal model).
     gains : TsmcNdoGains, optional
         ``c``, ``phi``, ``gamma``, ``d1``, ``d2``.
 
@@ -176,10 +184,12 @@ def horizon_a(parameters: Mapping[str, float], gains: TsmcNdoGains = TSMC_NDO_GA
     """
     eq = numeric_model()
     k_hat = inertia(_nominal_of(parameters))
-    tb0 = parameters["plant.theta_b0"]
+    full = {**DEFAULTS, **parameters}
+    tb0 = full["plant.theta_b0"]
     A = float(eq["A"](tb0, k_hat.m11, k_hat.m12, k_hat.m22))
     k = float(eq["k"](tb0, gains.gamma, gains.d1, gains.d2, k_hat.m11, k_hat.m12))
-    reach = max(abs(gains.c * tb0) - gains.phi, 0.0) * A / k
+    # S(0) = omega_b(0) + c theta_b(0): v = 0 in run A (eq. 23).
+    reach = max(abs(full["plant.omega_b0"] + gains.c * tb0) - gains.phi, 0.0) * A / k
     lo, hi = HORIZON_A_LIMITS
     return round(min(max(1.5 * reach + 2.0, lo), hi), 3)
 
@@ -197,17 +207,26 @@ def horizon_c(parameters: Mapping[str, float]) -> float:
     float
         The horizon [s].
     """
-    return wheel_horizon(_plant_of({**DEFAULTS, **parameters}, TRUE), 10.0)
+    return wheel_horizon(_plant_of(parameters), 10.0)
 
 
-def _plant_of(parameters: Mapping[str, float], base: MwipParams) -> MwipParams:
-    fields = {k.split(".", 1)[1]: v for k, v in parameters.items() if k.startswith("plant.")}
-    return base.replace(**{k: v for k, v in fields.items() if k in MwipParams.__dataclass_fields__})
+def _plant_of(parameters: Mapping[str, float]) -> MwipParams:
+    """The plant of a run: its FMU parameters on top of the plant FMU's start values."""
+    full = {**DEFAULTS, **parameters}
+    return MwipParams(**{n: full[f"plant.{n}"] for n in MwipParams.__dataclass_fields__})
 
 
 def _nominal_of(parameters: Mapping[str, float]) -> MwipParams:
-    fields = {k.split(".", 1)[1]: v for k, v in parameters.items() if k.startswith("controller.")}
-    return NOMINAL.replace(**{k: v for k, v in fields.items() if k in MwipParams.__dataclass_fields__})
+    """The controller's model of a run: its FMU parameters on top of the controller FMU's start values."""
+    full = {**DEFAULTS, **parameters}
+    return nominal_model({k.partition(".")[2]: v for k, v in full.items() if k.startswith("controller.")})
+
+
+def _tau_ex(t: np.ndarray, parameters: Mapping[str, float]) -> np.ndarray:
+    """The plant's external torque of eq. (31) at the times ``t``, from a run's FMU parameters."""
+    full = {**DEFAULTS, **parameters}
+    shape = tuple(full[f"plant.tau_ex_{n}"] for n in ("amplitude", "omega", "phase"))
+    return np.array([external_torque(float(x), *shape) for x in t])
 
 
 def _measure(
@@ -254,6 +273,7 @@ def _measure(
         "a1": (np.abs(tilde[:, 0]) <= gains.d1) & (np.abs(tilde[:, 1]) <= gains.d2),
         "A": A,
         "tilde": tilde,
+        "tau_d": tau_d,
     }
 
 
@@ -355,7 +375,7 @@ def _ultimate(result: Mapping[str, np.ndarray], m: dict, gains: TsmcNdoGains, t_
     }
 
 
-def _observer(t: np.ndarray, m: dict, cert: Certificate, gains: TsmcNdoGains) -> dict:
+def _observer(t: np.ndarray, m: dict, cert: Certificate, gains: TsmcNdoGains, tau_ex: float) -> dict:
     """Run A's observer error against the LMI's decay bound, and the time it enters Assumption 1's box.
 
     Run A is matched and frictionless with a constant ``tau_ex``: ``tau_d = (tau_ex, 0)`` is constant (eq. 7),
@@ -365,7 +385,14 @@ def _observer(t: np.ndarray, m: dict, cert: Certificate, gains: TsmcNdoGains) ->
     ``|tau_tilde_i| <= |tau_tilde|_P / sqrt(lambda_min(P)) <= min(d1, d2)`` from
     ``t_A1 = ln(|tau_tilde(0)|_P / (sqrt(lambda_min) min(d1, d2))) / alpha`` on: Assumption 1 must hold from then.
     """
-    out: dict = {"observer_certified": bool(cert.certified), "observer_certificate": cert.message}
+    # The premise, measured: tau_d of eq. (8) from the plant's motion is the constant (tau_ex, 0).
+    drift = float(np.abs(m["tau_d"] - np.array([tau_ex, 0.0])).max())
+    out: dict = {
+        "observer_certified": bool(cert.certified),
+        "observer_certificate": cert.message,
+        "max_abs_tau_d_minus_constant": drift,
+        "tau_d_constant": drift <= CONSTANT_TOL * (1.0 + abs(tau_ex)),
+    }
     if not cert.certified:
         return out
     P, alpha = np.array(cert.P), float(cert.alpha)
@@ -436,12 +463,12 @@ def _run_a(fmus_dir: str, parameters: Mapping[str, float], tau_ex: float, gains:
         return rec
     cols = {name: np.asarray(a[name])[:n] for name in (*a.names, "time")}
     nominal = _nominal_of(parameters)
-    m = _measure(cols, _plant_of(parameters, TRUE), nominal, tau_ex, gains)
+    m = _measure(cols, _plant_of(parameters), nominal, tau_ex, gains)
     kh = inertia(nominal)
     rec.update(_lyapunov_and_reaching(cols, m, gains, A_max=kh.m11 * kh.m22))  # A of (17) is largest at cos = 0
     rec.update(_ultimate(cols, m, gains, rec["t_reach"]))
     # The observer's certificate for this run's nominal model, on the upright range the run stays in.
-    rec.update(_observer(cols["time"], m, certify(gains.X, math.pi / 2, nominal), gains))
+    rec.update(_observer(cols["time"], m, certify(gains.X, math.pi / 2, nominal), gains, tau_ex))
     return rec
 
 
@@ -462,11 +489,9 @@ def _run_balanced(fmus_dir: str, parameters: Mapping[str, float], horizon: float
         "horizon_s": horizon,
     }
     if rec["balanced"]:
-        full = {**DEFAULTS, **parameters}
-        plant = _plant_of(full, TRUE)
-        amplitude, omega, phase = (full[f"plant.tau_ex_{n}"] for n in ("amplitude", "omega", "phase"))
-        tau_ex = amplitude * np.sin(omega * t + phase)  # eq. (31) at the samples (u_k is held, tau_ex is not)
-        rec["internal"] = internal_measures(Run(t, _accelerations(b, plant, tau_ex)), plant)
+        plant = _plant_of(parameters)
+        # Eq. (31) at the samples: u_k is held over a step, tau_ex is not.
+        rec["internal"] = internal_measures(Run(t, _accelerations(b, plant, _tau_ex(t, parameters))), plant)
     return rec
 
 
@@ -643,7 +668,9 @@ def _box_claim(
             # Per sample, in sample order: holds, fails, or not applicable (its premises not met).
             "per_sample": outcomes,
         },
-        counterexample={"sample": worst["sample"], "A": worst.get("A"), "B": worst.get("B")} if worst else None,
+        counterexample={"sample": worst["sample"], **{run: worst.get(run) for run in ("A", "B", "C")}}
+        if worst
+        else None,
         premises=[Premise(premise_name, n > 0, f"{n} of {n_total} samples")],
         reason="" if n else f"premise not met: {premise_name} (0 of {n_total} samples)",
     )
@@ -841,7 +868,7 @@ def claim_balance_box(records: Sequence[dict]) -> Claim:
     judged = [r["B"] for r in records if _run_ok(r, "B")[0]]
     return _box_claim(
         "balance_box",
-        f"The paper's TSMC-NDO (nominal model of Table 2, cubic on) keeps the true plant balanced, |theta_b| < "
+        f"The TSMC-NDO (its nominal model, cubic on) keeps the true plant balanced, |theta_b| < "
         f"{FALL_ANGLE:.3g} rad, for {HORIZON_B:g} s under tau_ex of eq. (31), over the body box and theta_b(0) in "
         "+-20 deg (run B)",
         "Section 4, (31)",
@@ -878,6 +905,11 @@ def claim_observer_convergence_fmu(records: Sequence[dict]) -> Claim:
         a = r["A"]
         if not a.get("observer_certified"):
             return False, f"no decay certificate for this nominal model: {a.get('observer_certificate', '')}"
+        if not a.get("tau_d_constant"):
+            return (
+                False,
+                f"tau_d is not constant along run A: {a['max_abs_tau_d_minus_constant']:.3g} N.m off (tau_ex, 0)",
+            )
         if not a.get("observer_applicable"):
             return False, "tau_tilde(0) = 0, or the run ended before the bound fell four decades"
         return True, ""

@@ -27,8 +27,8 @@ class Profile:
         Sobol samples of the box co-simulated through the FMUs (:mod:`verification.fmu_box`).
     internal_horizon : float
         Shortest length of the runs of ``internal_dynamics`` [s]; a plant whose wheel is slower gets longer
-        runs (:func:`verification.simulation.wheel_horizon`: 5 of its time constants Q/Dw, about 12 s for
-        Table 2, which the claim checks as a premise).
+        runs (:func:`verification.simulation.wheel_horizon`: 15 s and 5 of its time constants Q/Dw, one being
+        about 12 s for Table 2; the claim checks the 5 time constants as a premise).
     figures : bool
         Draw the report's figures (and the LMI rate curve they plot); the mutation run does without.
     """

@@ -200,8 +200,9 @@ def _plot_box(out: Path, claims: list[dict], records: list[dict], plt) -> str:
         "t_r / Theorem 2's bound, run A": [r["A"].get("ratio_to_global_bound") for r in records],
         "max |tau_tilde|_P / LMI bound, run A": [r["A"].get("max_ratio_to_decay_bound") for r in records],
         "|theta_w'| late / 5 % of at 5 s, run C": [
-            r["C"]["internal"]["max_abs_omega_w_last_10s"] / (0.05 * abs(r["C"]["internal"]["omega_w_at_5s"]))
-            if "internal" in (r.get("C") or {}) and r["C"]["internal"]["omega_w_at_5s"]
+            # theta_w_decays: within 5 % of |theta_w'(5 s)|, with its floor of 1e-9 rad/s.
+            r["C"]["internal"]["max_abs_omega_w_last_10s"] / max(0.05 * abs(r["C"]["internal"]["omega_w_at_5s"]), 1e-9)
+            if "internal" in (r.get("C") or {})
             else None
             for r in records
         ],

@@ -74,7 +74,7 @@ CLAIM_INPUTS: dict[str, tuple[str, ...]] = {
     # Its certificate is observer_lmi's (X, nominal); its runs are the paper's loop and matched ones.
     "observer_convergence": ("gains", "nominal", "plant", "x0", "disturbance"),
     "reaching_time": ("gains", "nominal", "plant", "x0", "disturbance"),
-    "finite_time_convergence": ("gains", "nominal", "plant", "x0", "disturbance"),
+    "finite_time_convergence": ("gains", "nominal", "plant", "x0", "disturbance", "max_substep"),
     "internal_dynamics": ("gains", "nominal", "plant", "x0", "disturbance", "max_substep"),
     "assumption1_paper_scenario": ("fmu_parameters", "gains", "nominal", "plant", "disturbance"),
     "lyapunov_decrease_fmu": ("box", "box_fmu_parameters", "gains"),
@@ -201,7 +201,7 @@ def verify(
     figures: dict = {}
     dependencies: dict[str, list[str]] = {}
 
-    command = reproduce_command(prof.name, seed, variant.explicit_box or UncertaintyBox.default(), user_X, variant)
+    command = reproduce_command(prof.name, seed, box, user_X, variant)
 
     raised: list[str] = []
 
@@ -273,7 +273,7 @@ def verify(
         lambda v: claim_finite_time_convergence(
             paper(v),
             v.gains,
-            sgn_evidence=sgn_surface_evidence(v.gains, nominal=v.nominal, x0=v.x0),
+            sgn_evidence=sgn_surface_evidence(v.gains, nominal=v.nominal, x0=v.x0, max_substep=v.max_substep),
             nominal=v.nominal,
             x0=v.x0,
         ),
@@ -301,7 +301,7 @@ def verify(
         columns = {name: result[name] for name in result.names}
         _, tilde = sampled_disturbance(result["time"], columns, v.plant, v.nominal, v.disturbance)
         cosim.update(t=result["time"], tilde=tilde, S=result["controller.S"])
-        claim = claim_assumption1_paper_scenario(result["time"], tilde, v.gains, result["plant.theta_b"])
+        claim = claim_assumption1_paper_scenario(result["time"], tilde, result["plant.theta_b"], v.gains)
         # What the observer's ultimate bound (observer_convergence) predicted for this measurement.
         observer = next(c for c in claims if c.id == "observer_convergence")
         claim.evidence["observer_ultimate_bound"] = observer.evidence.get("ultimate_bound_and_assumption1")
@@ -377,7 +377,7 @@ def reproduce_command(
     seed : int
         The seed.
     box : UncertaintyBox
-        The body-parameter box (stated only where it is not the default).
+        The body-parameter box (stated where it is not the default one around the variant's bodies).
     user_X : list of tuple of float, optional
         The extra observer gains certified.
     variant : Variant, optional
@@ -389,7 +389,8 @@ def reproduce_command(
         The command line.
     """
     parts = ["mwip-cosim verify", f"--profile {profile}", f"--seed {seed}"]
-    if box != UncertaintyBox.default():
+    variant = variant or Variant()
+    if box != UncertaintyBox.default(nominal=variant.nominal, true=variant.plant):
         parts.append("--box " + ",".join(f"{k}={lo!r}:{hi!r}" for k, (lo, hi) in box.as_dict().items()))
     parts += [f"--X {','.join(repr(float(x)) for x in X)}" for X in user_X or ()]
     parts += variant.set_arguments() if variant is not None else []

@@ -604,6 +604,7 @@ def sgn_surface_evidence(
     t_end: float = 3.0,
     nominal: MwipParams = NOMINAL,
     x0: tuple[float, float, float, float] = PAPER_INITIAL_STATE,
+    max_substep: float = 1e-3,
 ) -> dict:
     """Theorem 2 under its own assumptions: sgn, and an observer error that is exactly zero.
 
@@ -625,6 +626,8 @@ def sgn_surface_evidence(
         The controller's model, and the plant.
     x0 : tuple of float, optional
         The initial state.
+    max_substep : float, optional
+        The plant's largest RK4 substep [s].
 
     Returns
     -------
@@ -641,6 +644,7 @@ def sgn_surface_evidence(
         initial_state=tuple(x0),
         gains=replace(gains, phi=0.0),
         disturbance=(0.0, 0.0, 0.0),
+        max_substep=max_substep,
     )
     col = {name: out[:, i] for i, name in enumerate(COLUMNS)}
     t = col["time"]
@@ -1037,9 +1041,9 @@ def claim_internal_dynamics(
 
 
 def claim_assumption1_paper_scenario(
-    t: np.ndarray, tau_tilde: np.ndarray, gains: TsmcNdoGains = TSMC_NDO_GAINS, theta_b: np.ndarray | None = None
+    t: np.ndarray, tau_tilde: np.ndarray, theta_b: np.ndarray, gains: TsmcNdoGains = TSMC_NDO_GAINS
 ) -> Claim:
-    """Assumption 1 along the paper's own co-simulated scenario: sup |tau_tilde_i| against d_i.
+    """Assumption 1 along the paper's own co-simulated scenario: sup |tau_tilde_i| against d_i, while upright.
 
     Parameters
     ----------
@@ -1047,48 +1051,66 @@ def claim_assumption1_paper_scenario(
         Communication points [s].
     tau_tilde : numpy.ndarray
         ``(n, 2)`` observer error from :func:`mwip_cosim.scenario.metrics.sampled_disturbance`.
+    theta_b : numpy.ndarray
+        The co-simulated body angle: the samples are judged up to a fall (a fallen, frozen body is no
+        longer the paper's scenario); a sample that violates Assumption 1 before it is a counterexample.
     gains : TsmcNdoGains, optional
         ``d1``, ``d2``.
-    theta_b : numpy.ndarray, optional
-        The co-simulated body angle: the premise that the loop balanced, as in the paper's Fig. 2 (a loop
-        that fell is not the paper's scenario; its observer error says nothing of Assumption 1 there).
 
     Returns
     -------
     Claim
         The verdict, with ``evidence.sup_abs_tau_tilde = [tau_tilde1, tau_tilde2]``.
     """
+    fallen = np.abs(theta_b) >= FALL_ANGLE
+    n = int(np.argmax(fallen)) if fallen.any() else len(t)
+    t_fall = float(t[n]) if fallen.any() else None
+    t, tau_tilde = t[:n], tau_tilde[:n]
+    premises = [
+        Premise(
+            "the co-simulated loop is upright at the samples judged (up to a fall), as in the paper's Fig. 2",
+            n > 0,
+            f"{n} samples, " + (f"fell at t = {t_fall:.4g} s" if t_fall is not None else "no fall in 0-30 s"),
+        )
+    ]
+    if n == 0:
+        return Claim(
+            id="assumption1_paper_scenario",
+            statement="Assumption 1: |tau_tilde_1| <= d1 and |tau_tilde_2| <= d2 along the paper's own scenario",
+            equation=f"(24), Assumption 1, Table 3 (d1 = {gains.d1:g}, d2 = {gains.d2:g})",
+            verdict=FAILS,
+            domain="none: no upright sample",
+            examples=0,
+            evidence={"t_fall": t_fall},
+            premises=premises,
+        )
     sup = [float(np.abs(tau_tilde[:, 0]).max()), float(np.abs(tau_tilde[:, 1]).max())]
     windows = {}
     for start in (0.1, 1.0, 5.0):
         m = t >= start
-        windows[f"after_{start:g}s"] = [float(np.abs(tau_tilde[m, 0]).max()), float(np.abs(tau_tilde[m, 1]).max())]
+        if m.any():
+            windows[f"after_{start:g}s"] = [float(np.abs(tau_tilde[m, 0]).max()), float(np.abs(tau_tilde[m, 1]).max())]
     holds = sup[0] <= gains.d1 and sup[1] <= gains.d2
     violated = np.abs(tau_tilde[:, 0]) > gains.d1
     violated |= np.abs(tau_tilde[:, 1]) > gains.d2
     i = int(np.argmax(np.abs(tau_tilde).max(axis=1)))
-    premises = []
-    if theta_b is not None:
-        tilt = float(np.abs(theta_b).max())
-        premises.append(
-            Premise(
-                "the co-simulated loop stays balanced, as in the paper's Fig. 2",
-                tilt < FALL_ANGLE,
-                f"max |theta_b| = {tilt:.3g} rad, fall at {FALL_ANGLE:.3g} rad",
-            )
-        )
+    span = f"0-{t[-1]:.4g} s, up to the fall at {t_fall:.4g} s" if t_fall is not None else f"0-{t[-1]:.4g} s"
+    late = windows.get("after_5s")
     return Claim(
         id="assumption1_paper_scenario",
         statement="Assumption 1: |tau_tilde_1| <= d1 and |tau_tilde_2| <= d2 along the paper's own scenario",
-        equation="(24), Assumption 1, Table 3 (d1 = d2 = 1)",
+        equation=f"(24), Assumption 1, Table 3 (d1 = {gains.d1:g}, d2 = {gains.d2:g})",
         verdict=HOLDS if holds else FAILS,
         domain=(
-            "the paper's scenario co-simulated through the FMUs (h = 1 ms, 0-30 s); tau_d from the true plant's "
-            f"acceleration (eqs. 4, 8). The bound is violated at {violated.mean():.1%} of the samples, "
-            f"also after the initial transient (sup after 5 s: {windows['after_5s'][0]:.3g}, "
-            f"{windows['after_5s'][1]:.3g} N.m)"
+            f"the paper's scenario co-simulated through the FMUs (h = 1 ms, {span}); tau_d from the true plant's "
+            f"acceleration (eqs. 4, 8). The bound is violated at {violated.mean():.1%} of the samples"
+            + (
+                f", also after the initial transient (sup after 5 s: {late[0]:.3g}, {late[1]:.3g} N.m)"
+                if late is not None
+                else ""
+            )
             if not holds
-            else "the paper's scenario co-simulated through the FMUs (h = 1 ms, 0-30 s)"
+            else f"the paper's scenario co-simulated through the FMUs (h = 1 ms, {span})"
         ),
         examples=len(t),
         evidence={
@@ -1096,6 +1118,7 @@ def claim_assumption1_paper_scenario(
             "d": [gains.d1, gains.d2],
             "sup_abs_tau_tilde_windows": windows,
             "fraction_of_samples_violating": float(violated.mean()),
+            "t_fall": t_fall,
         },
         counterexample=None
         if holds
