@@ -67,23 +67,42 @@ def test_feedthrough_and_single_correction(fmus, open_fmu):
 
 
 def test_initial_values_are_latched_at_exit_initialization(fmus, open_fmu):
-    """Inputs set after exitInitializationMode move neither v(t) nor z(0): FMI fixes initial values there.
+    """Zeros set after exitInitializationMode move neither v(t) nor z(0): FMI fixes initial values there.
 
-    This is what makes a master that feeds 0.0 before the first step (fmpy's
-    ``simulate_ssp``) start the paper's loop from the right cubic.
+    This is what makes a master that feeds 0.0 to every input at its first step (fmpy's ``simulate_ssp``)
+    start the paper's loop from the right cubic.
     """
     g = TSMC_NDO_GAINS
     ctrl = open_fmu(fmus / "TsmcNdoController.fmu")
     x0 = (0.0, 0.1, -0.2, 0.05)
     ctrl.start(**dict(zip(INPUTS, x0)))
-    x_late = (0.0, 0.0, 0.3, 0.0)
-    ctrl.set(**dict(zip(INPUTS, x_late)))  # before the first step, after initialization
+    zeros = (0.0, 0.0, 0.0, 0.0)
+    ctrl.set(**dict(zip(INPUTS, zeros)))  # before the first step, after initialization
     a = cubic_coefficients(x0[2], x0[3], g.Tf)
     z0 = initial_observer_state(g.X, x0[1], x0[3])
-    assert ctrl.get(*OUTPUTS) == expected_outputs(x_late, 0.0, a, z0)
+    assert ctrl.get(*OUTPUTS) == expected_outputs(zeros, 0.0, a, z0)
     ctrl.step(0.0, 1e-3)
     ctrl.set(theta_b=0.25)
     assert ctrl.get("v")[0] == reference_trajectory(1e-3, a, g.Tf)[0]
+
+
+def test_x0_is_taken_again_at_the_first_step_from_a_master_that_wrote_zeros(fmus, open_fmu):
+    """A master that wrote 0 before initialization and sets the plant's outputs only for the first step: that
+    step takes x(0) from them (the cubic and z(0)); the outputs read before it keep the latched start."""
+    g = TSMC_NDO_GAINS
+    ctrl = open_fmu(fmus / "TsmcNdoController.fmu")
+    ctrl.start(**dict(zip(INPUTS, (0.0, 0.0, 0.0, 0.0))))
+    x1 = (0.0, 0.01, -0.17, 0.02)
+    ctrl.set(**dict(zip(INPUTS, x1)))
+    zero_cubic = cubic_coefficients(0.0, 0.0, g.Tf)
+    assert ctrl.get(*OUTPUTS) == expected_outputs(x1, 0.0, zero_cubic, initial_observer_state(g.X, 0.0, 0.0))
+    ctrl.step(0.0, 1e-3)
+    a = cubic_coefficients(x1[2], x1[3], g.Tf)
+    assert ctrl.get("v")[0] == reference_trajectory(1e-3, a, g.Tf)[0]
+    # Only the first step: inputs changed later are samples.
+    ctrl.set(theta_b=0.1)
+    ctrl.step(1e-3, 1e-3)
+    assert ctrl.get("v")[0] == reference_trajectory(2e-3, a, g.Tf)[0]
 
 
 def test_initial_values_follow_the_inputs_in_initialization_mode(fmus, open_fmu):

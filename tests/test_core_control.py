@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -126,3 +127,32 @@ def test_controller_correction_is_idempotent():
         assert a.outputs() == b.outputs() == b.outputs() == b.outputs()
         a.step(k * 1e-3, 1e-3)
         b.step(k * 1e-3, 1e-3)
+
+
+def test_the_first_step_takes_x0_again_only_from_changed_inputs_not_all_zero():
+    """The start frozen at initialization is kept unless the first step's inputs differ and are not all zero."""
+    g = TSMC_NDO_GAINS
+    x0, zeros = (0.0, 0.1, -0.17, 0.05), (0.0, 0.0, 0.0, 0.0)
+
+    def first_step(at_init, at_step):
+        c = TsmcNdoController(NOMINAL, g, inputs=at_init)
+        c.start()
+        for i, v in enumerate(at_step):
+            c.set_input(i, v)
+        c.step(0.0, 1e-3)
+        later = TsmcNdoController(NOMINAL, g)
+        later.restore(json.loads(json.dumps(c.snapshot())))  # what a saved FMU state carries
+        assert later.start_inputs == c.start_inputs
+        return c.start_inputs, c.coefficients
+
+    latched = (x0, cubic_coefficients(x0[2], x0[3], g.Tf))
+    assert first_step(x0, x0) == latched  # our master: the same inputs, nothing taken again
+    assert first_step(x0, zeros) == latched  # fmpy's SSP master: zeros at the first step are no state
+    assert first_step(zeros, x0) == latched  # zeros before initialization, the plant's x at the first step
+    # Only the first step: a later change is a sample.
+    c = TsmcNdoController(NOMINAL, g, inputs=x0)
+    c.start()
+    c.step(0.0, 1e-3)
+    c.set_input(2, 0.3)
+    c.step(1e-3, 1e-3)
+    assert c.start_inputs == x0

@@ -34,7 +34,7 @@ def ssp(fmus, tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def report(fmus, tmp_path_factory):
-    """The three masters on the paper's scenario, 30 s at 1 ms (about 20 s)."""
+    """Every master on the paper's scenario, 30 s at 1 ms (about 25 s)."""
     return crosscheck(fmus, out=tmp_path_factory.mktemp("crosscheck"))
 
 
@@ -116,12 +116,22 @@ def test_plain_simulate_ssp_call_runs_the_paper_loop(ssp):
 def test_the_three_masters_agree_within_the_stated_tolerances(report):
     assert report.agrees, report.disagreement()
     runs = {r.master: r for r in report.runs}
-    assert set(runs) == {"mwip-cosim", "mwip-cosim (Jacobi)", "fmpy-ssp", "libcosim"}
+    assert set(runs) == {
+        "mwip-cosim",
+        "mwip-cosim (Jacobi)",
+        "fmpy-ssp",
+        "libcosim",
+        "zeroed-inputs",
+        "zeroed-inputs-jacobi",
+    }
     ours = runs["mwip-cosim"].late
     assert 5e-4 < ours < 7e-4  # the paper's loop, h = 1 ms
-    for name in ("fmpy-ssp", "libcosim"):
+    for name in ("fmpy-ssp", "libcosim", "zeroed-inputs"):
         assert abs(runs[name].late / ours - 1) <= TOLERANCES["late_rel"]
         assert runs[name].checks["theta_b_late"] <= TOLERANCES["theta_b_late"]
+    # Reported, not judged: it fails the tolerances, as the docs say it must.
+    jacobi = runs["zeroed-inputs-jacobi"]
+    assert jacobi.not_judged and not jacobi.failures and jacobi.checks["late_rel"] > 50
 
 
 def test_libcosim_reproduces_our_jacobi_run_to_rounding(report):

@@ -286,6 +286,7 @@ def claim_observer_convergence(
         v = p_norm(P, tilde)
         ratio = v / (v[0] * np.exp(-alpha * t))
         mask = np.exp(-alpha * t) > 1e-4  # four decades; below, the integrator's error floor dominates
+        mask[0] = False  # the ratio is 1 at t = 0 by construction
         worst = float(ratio[mask].max()) if diverged is None else float("inf")
         decay_runs.append({"tau_ex": tau_ex, "x0": list(x0), "tau_tilde0": list(err0), "max_ratio_to_bound": worst})
         if worst > worst_ratio:

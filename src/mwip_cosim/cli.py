@@ -622,7 +622,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default %(default)g)")
     p.set_defaults(execute=cmd_export_ssp)
 
-    p = sub.add_parser("crosscheck", help="run the closed loop in our master, fmpy's SSP master and libcosim")
+    p = sub.add_parser(
+        "crosscheck",
+        help="run the closed loop in our master, fmpy's SSP master, libcosim and masters that zero the inputs",
+    )
     p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
     p.add_argument("--controller", default="tsmc-ndo", choices=sorted(CONTROLLERS), help="controller FMU")
     p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="end time [s] (default %(default)g)")

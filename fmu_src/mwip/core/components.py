@@ -152,6 +152,13 @@ class SampledController:
     gets the paper's start, and one that does not gets the inputs' start
     values. Without an explicit call, the first :meth:`step` starts.
 
+    Some masters write 0 to every input before initialization and the plant's
+    outputs only from the first step on: the first :meth:`step` then takes
+    ``x(0)`` again, from its inputs, when they differ from those frozen by
+    :meth:`start` and are not all zero (a master that feeds 0 to every input
+    at its first step, as fmpy's SSP master does, keeps the start frozen at
+    initialization).
+
     Parameters
     ----------
     Tf : float or None
@@ -169,6 +176,8 @@ class SampledController:
         self.inputs = [float(x) for x in inputs]
         self.coefficients: tuple[float, float, float, float] | None = None
         self._outputs: tuple[float, float, float, float, float] | None = None
+        #: The inputs :meth:`start` froze the initial values from.
+        self.start_inputs: tuple[float, ...] | None = None
 
     def set_input(self, index: int, value: float) -> None:
         """Set input ``index`` (0 ``theta_w``, 1 ``omega_w``, 2 ``theta_b``, 3 ``omega_b``).
@@ -206,8 +215,18 @@ class SampledController:
             return
         no_cubic = self.Tf is None
         self.coefficients = (0.0,) * 4 if no_cubic else cubic_coefficients(self.inputs[2], self.inputs[3], self.Tf)
+        self.start_inputs = tuple(self.inputs)
         self._on_start()
         self._outputs = None
+
+    def _start_again(self) -> bool:
+        """At the first step: the inputs changed since :meth:`start`, to values not all zero."""
+        return (
+            self.t == self.start_time
+            and self.start_inputs is not None
+            and tuple(self.inputs) != self.start_inputs
+            and any(self.inputs)
+        )
 
     def reference(self) -> tuple[float, float, float]:
         """``(v, v', v'')`` of eq. (32) now: the latched cubic, or before the first step the inputs' one.
@@ -230,6 +249,8 @@ class SampledController:
         h : float
             Communication step [s], > 0.
         """
+        if self._start_again():
+            self.coefficients = None  # x(0) from these inputs: the master set the plant's only now
         self.start()
         u = self.outputs()[0]
         self._advance(u, h)
@@ -248,6 +269,7 @@ class SampledController:
             "t": self.t,
             "inputs": list(self.inputs),
             "coefficients": None if self.coefficients is None else list(self.coefficients),
+            "start_inputs": None if self.start_inputs is None else list(self.start_inputs),
             **self._own_snapshot(),
         }
 
@@ -263,6 +285,8 @@ class SampledController:
         self.inputs = [float(x) for x in snapshot["inputs"]]
         c = snapshot["coefficients"]
         self.coefficients = None if c is None else tuple(float(x) for x in c)
+        x0 = snapshot.get("start_inputs")
+        self.start_inputs = None if x0 is None else tuple(float(x) for x in x0)
         self._restore_own(snapshot)
         self._outputs = None
 

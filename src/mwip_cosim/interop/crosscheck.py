@@ -1,4 +1,4 @@
-"""The closed loop in three masters, side by side: ours, fmpy's SSP master and libcosim.
+"""The closed loop in several masters, side by side: ours, fmpy's SSP master, libcosim, and masters of our own.
 
 Every master runs the same FMU files with the same connections; fmpy's runs
 them from the package of :func:`~.ssp.export_ssp`. They differ in the
@@ -27,7 +27,11 @@ Tolerances, against our Gauss-Seidel run (see :data:`TOLERANCES`):
   starting from a zero state, an input wired twice) moves it by 50 % or more;
 - ``max |delta theta_b|`` below 1e-3 rad over the run, 5e-5 rad after 5 s;
 - libcosim against our Jacobi run: ``max |delta|`` below 1e-9 in every
-  Real output (the same algorithm in two implementations).
+  Real output (the same algorithm in two implementations);
+- the masters of :mod:`~mwip_cosim.interop.peers` that write zeros before
+  initialization: ``zeroed-inputs`` to the late checks only (its first torque
+  comes from the zeros, which moves the transient by about 1e-3 rad), and
+  ``zeroed-inputs-jacobi`` reported, not judged (:data:`NOT_JUDGED`).
 """
 
 from __future__ import annotations
@@ -46,8 +50,18 @@ from mwip_cosim.master import CosimError
 from mwip_cosim.scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, STATES, closed_loop_fmus, simulate_closed_loop
 from mwip_cosim.scenario.metrics import late_max_abs
 
-#: The masters ``mwip-cosim crosscheck`` runs, in table order.
-MASTERS = ("mwip-cosim", "fmpy-ssp", "libcosim")
+#: The masters ``mwip-cosim crosscheck`` runs, in table order: ours, two other tools', and masters of our own
+#: that initialize as some tools do (:mod:`mwip_cosim.interop.peers`).
+MASTERS = ("mwip-cosim", "fmpy-ssp", "libcosim", "zeroed-inputs", "zeroed-inputs-jacobi")
+
+#: Masters reported beside the others but not held to :data:`TOLERANCES`, with the reason.
+NOT_JUDGED = {
+    "zeroed-inputs-jacobi": "its first step sees zeros: the controller designs from x(0) = 0 (as good as that sample)",
+}
+
+#: Masters held to some of the checks only: the first torque of a master that writes zeros before initialization
+#: is computed from them, which moves the transient (by about 1e-3 rad), not the late precision.
+JUDGED_ON = {"zeroed-inputs": ("late_rel", "theta_b_late")}
 
 #: Agreement with our Gauss-Seidel run; see the module notes for why these values.
 TOLERANCES = {
@@ -83,6 +97,8 @@ class MasterRun:
         The measured differences from our Gauss-Seidel run.
     failures : list of str
         The checks outside :data:`TOLERANCES`.
+    not_judged : str
+        Why the run is not held to the tolerances (:data:`NOT_JUDGED`); empty when it is.
     """
 
     master: str
@@ -93,6 +109,7 @@ class MasterRun:
     late: float = math.nan
     checks: dict[str, float] = field(default_factory=dict)
     failures: list[str] = field(default_factory=list)
+    not_judged: str = ""
 
 
 @dataclass
@@ -153,6 +170,7 @@ class CrosscheckReport:
                     "checks": r.checks,
                     "wall_time": r.wall_time,
                     "failures": r.failures,
+                    "not_judged": r.not_judged,
                 }
                 for r in self.runs
             ],
@@ -194,7 +212,19 @@ def _libcosim(fmus: str | Path, controller: str, stop_time: float, step: float) 
     return MasterRun("libcosim", "Jacobi", result["time"][1:], {n: result[n][1:] for n in SIGNALS}, wall)
 
 
-def compare(reference: MasterRun, run: MasterRun, jacobi: MasterRun | None = None) -> None:
+def _peer(fmus: str | Path, controller: str, stop_time: float, step: float, behaviour: str) -> MasterRun:
+    from mwip_cosim.interop.peers import simulate_peer
+
+    t0 = time.perf_counter()
+    result = simulate_peer(fmus, behaviour, controller, stop_time, step)
+    wall = time.perf_counter() - t0
+    exchange = "Jacobi" if behaviour.endswith("jacobi") else "Gauss-Seidel, plant first"
+    return MasterRun(behaviour, exchange, result["time"], {n: result[n] for n in SIGNALS}, wall)
+
+
+def compare(
+    reference: MasterRun, run: MasterRun, jacobi: MasterRun | None = None, judged: Sequence[str] | None = None
+) -> None:
     """Fill ``run.checks`` and ``run.failures`` against the reference (our Gauss-Seidel run).
 
     Parameters
@@ -205,6 +235,8 @@ def compare(reference: MasterRun, run: MasterRun, jacobi: MasterRun | None = Non
         Another master's run on the same communication points.
     jacobi : MasterRun, optional
         Our Jacobi run; libcosim must reproduce it to rounding.
+    judged : sequence of str, optional
+        The keys of :data:`TOLERANCES` the run is held to (default all); the others are measured only.
     """
     if run.time.shape != reference.time.shape or not np.allclose(run.time, reference.time, rtol=0, atol=1e-9):
         run.failures.append(f"different communication points ({len(run.time)} against {len(reference.time)})")
@@ -218,11 +250,12 @@ def compare(reference: MasterRun, run: MasterRun, jacobi: MasterRun | None = Non
         d_u = np.abs(run.signals["controller.u"] - reference.signals["controller.u"])
         run.checks["u_late"] = float(d_u[late].max())
     tol = TOLERANCES
-    if not abs(run.checks["late_rel"]) <= tol["late_rel"]:
+    judged = set(TOLERANCES if judged is None else judged)
+    if "late_rel" in judged and not abs(run.checks["late_rel"]) <= tol["late_rel"]:
         run.failures.append(f"late precision {run.checks['late_rel']:+.1%} from ours (tolerance {tol['late_rel']:.0%})")
-    if not run.checks["theta_b_all"] <= tol["theta_b_all"]:
+    if "theta_b_all" in judged and not run.checks["theta_b_all"] <= tol["theta_b_all"]:
         run.failures.append(f"max|dtheta_b| = {run.checks['theta_b_all']:.2e} rad > {tol['theta_b_all']:g}")
-    if late.any() and not run.checks["theta_b_late"] <= tol["theta_b_late"]:
+    if "theta_b_late" in judged and late.any() and not run.checks["theta_b_late"] <= tol["theta_b_late"]:
         run.failures.append(f"max|dtheta_b| after 5 s = {run.checks['theta_b_late']:.2e} rad > {tol['theta_b_late']:g}")
     if jacobi is not None:
         same = max(float(np.max(np.abs(run.signals[n] - jacobi.signals[n]))) for n in SIGNALS)
@@ -287,8 +320,14 @@ def crosscheck(
     if "libcosim" in masters:
         say("crosscheck: libcosim (libcosimpy)")
         runs.append(_libcosim(fmus, controller, stop_time, step))
+    for behaviour in ("zeroed-inputs", "zeroed-inputs-jacobi"):
+        if behaviour in masters:
+            say(f"crosscheck: {behaviour} (zeros before initialization)")
+            runs.append(_peer(fmus, controller, stop_time, step, behaviour))
     for run in runs:
         run.late = late_max_abs(run.time, run.signals["plant.theta_b"])
     for run in runs[1:]:
-        compare(ours, run, jacobi if run.master == "libcosim" else None)
+        compare(ours, run, jacobi if run.master == "libcosim" else None, JUDGED_ON.get(run.master))
+        if run.master in NOT_JUDGED:
+            run.not_judged, run.failures = NOT_JUDGED[run.master], []
     return CrosscheckReport(controller, step, stop_time, runs)

@@ -42,7 +42,11 @@ def crosscheck_table(report: CrosscheckReport) -> str:
             f"| {run.master} | {run.exchange} | {run.late:.4e} | "
             f"{'reference' if rel is None else f'{rel:+.2%}'} | {_fmt(c.get('theta_b_all'))} | "
             f"{_fmt(c.get('theta_b_late'))} | {_fmt(c.get('u_late'))} | {run.wall_time:.2f} | "
-            f"{'no: ' + '; '.join(run.failures) if run.failures else 'yes'} |"
+            + (
+                f"not judged: {run.not_judged} |"
+                if run.not_judged
+                else f"{'no: ' + '; '.join(run.failures) if run.failures else 'yes'} |"
+            )
         )
     return "\n".join(rows)
 
@@ -64,7 +68,10 @@ def write_crosscheck(report: CrosscheckReport, out: str | Path) -> None:
     text = [
         f"# Cross-check of the closed loop: {report.controller}, 0–{report.stop_time:g} s, h = {report.step:g} s",
         "",
-        "The same FMU files in three masters; fmpy's runs the SSP package `closed_loop.ssp` written beside this file.",
+        "The same FMU files in every master; fmpy's runs the SSP package `closed_loop.ssp` written beside this file. "
+        "`zeroed-inputs` and `zeroed-inputs-jacobi` are masters of our own (`mwip_cosim.interop.peers`) that write 0 "
+        "to every input before initialization and pass the plant's outputs only from the first step on, as some "
+        "tools do.",
         "Every difference is measured against our Gauss-Seidel run (`mwip-cosim`).",
         "",
         crosscheck_table(report),
@@ -73,11 +80,17 @@ def write_crosscheck(report: CrosscheckReport, out: str | Path) -> None:
         "a delay of h, which moves the transient and hardly the late precision. fmpy's master also feeds 0.0 "
         "to every input at the first step; the controller has fixed its initial values at "
         "`fmi2ExitInitializationMode` by then, from its input start values (bound in the SSP to the plant's "
-        "initial state).",
+        "initial state). After zeros before initialization, the controller takes x(0) again at its first step "
+        "when its inputs have changed by then to values not all zero (Gauss-Seidel with the plant stepped first); "
+        "a Jacobi master of that kind passes the plant's outputs only after that first step, so the controller "
+        "designs from x(0) = 0: it is reported, not judged.",
         "",
         f"Tolerances: late precision within {TOLERANCES['late_rel']:.0%}; max|Δθb| ≤ {TOLERANCES['theta_b_all']:g} "
         f"rad over the run and ≤ {TOLERANCES['theta_b_late']:g} rad after 5 s; libcosim against our Jacobi run "
-        f"≤ {TOLERANCES['same_algorithm']:g} in every signal" + (f" (measured {same[0]:.1e})." if same else "."),
+        f"≤ {TOLERANCES['same_algorithm']:g} in every signal"
+        + (f" (measured {same[0]:.1e})" if same else "")
+        + "; `zeroed-inputs` to the late checks only (its first torque comes from the zeros, which moves the "
+        "transient).",
         "",
         "![θb in every master](crosscheck.png)",
         "",
