@@ -111,7 +111,7 @@ def test_fmpy_simulate_each_fmu_alone(fmus, tmp_path, model):
     last = dict(zip(names, lines[-1].split(",")))
     assert float(last["time"]) == 30.0
     if model == "MwipPlant":
-        assert last["fallen"] == "True" and abs(float(last["theta_b"])) == pytest.approx(np.pi / 2)
+        assert float(last["fallen"]) == 1.0 and abs(float(last["theta_b"])) == pytest.approx(np.pi / 2)
     else:
         first = dict(zip(names, lines[1].split(",")))
         u0 = {"TsmcNdoController": -83.268, "LqrController": -167.9356}.get(model)

@@ -100,13 +100,13 @@ def test_restore_after_a_fall_keeps_the_fall(fmus, open_fmu):
     plant.start(theta_b0=1.2)
     for k in range(2000):
         plant.step(k * H, H)
-        if plant.fmu.getBoolean([plant.vr["fallen"]])[0]:
+        if plant.fmu.getReal([plant.vr["fallen"]])[0]:
             break
     state = plant.fmu.getFMUState()
     before = plant.get(*STATE)
     plant.step(2.0, H)
     plant.fmu.setFMUState(state)
-    assert plant.fmu.getBoolean([plant.vr["fallen"]]) == [True]
+    assert plant.fmu.getReal([plant.vr["fallen"]]) == [1.0]
     assert plant.get(*STATE) == before
     assert abs(before[2]) == pytest.approx(math.pi / 2)
 

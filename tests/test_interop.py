@@ -121,12 +121,14 @@ def test_the_three_masters_agree_within_the_stated_tolerances(report):
         "mwip-cosim (Jacobi)",
         "fmpy-ssp",
         "libcosim",
+        "real-only",
         "zeroed-inputs",
         "zeroed-inputs-jacobi",
     }
     ours = runs["mwip-cosim"].late
     assert 5e-4 < ours < 7e-4  # the paper's loop, h = 1 ms
-    for name in ("fmpy-ssp", "libcosim", "zeroed-inputs"):
+    assert runs["real-only"].checks["theta_b_all"] == 0.0  # every output read with fmi2GetReal: ours, exactly
+    for name in ("fmpy-ssp", "libcosim", "real-only", "zeroed-inputs"):
         assert abs(runs[name].late / ours - 1) <= TOLERANCES["late_rel"]
         assert runs[name].checks["theta_b_late"] <= TOLERANCES["theta_b_late"]
     # Reported, not judged: it fails the tolerances, as the docs say it must.

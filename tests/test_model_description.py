@@ -64,6 +64,10 @@ def test_interface_names(fmus):
     by = {c: sorted(v.name for v in plant.modelVariables if v.causality == c) for c in ("input", "output", "parameter")}
     assert by["input"] == ["tau_ext", "u"]
     assert by["output"] == sorted(["theta_w", "omega_w", "theta_b", "omega_b", "fallen"])
+    # Every output a Real, so that a master reading all of them with fmi2GetReal can; fallen keeps the value
+    # reference it had as a Boolean (issue 15).
+    outputs = {v.name: (v.type, v.valueReference) for v in plant.modelVariables if v.causality == "output"}
+    assert outputs["fallen"] == ("Real", 23) and {t for t, _ in outputs.values()} == {"Real"}
     assert set(by["parameter"]) >= {
         "mw", "Iw", "r", "mb", "Ib", "l", "Db", "Dw", "g", "theta_w0", "omega_w0", "theta_b0", "omega_b0",
         "tau_ex_amplitude", "tau_ex_omega", "tau_ex_phase",

@@ -23,6 +23,13 @@ def test_a_master_that_writes_zeros_before_initialization_gets_our_late_error(fm
     assert abs(late / ours - 1) < 1e-3  # measured: +0.007 %
 
 
+def test_a_master_that_reads_every_output_as_real_gets_our_trajectory(fmus, paper_cosim):
+    """fmi2GetReal on every output, the fall flag too (a Boolean once made the first read fail): ours, exactly."""
+    peer = simulate_peer(fmus, "real-only")
+    for name in ("plant.theta_b", "plant.omega_w", "controller.u"):
+        assert np.array_equal(peer[name], paper_cosim[name][1:]), name
+
+
 def test_jacobi_with_zeros_is_as_good_as_its_first_sample(fmus, paper_cosim):
     """Its first step sees zeros: the controller designs from x(0) = 0. Upright, but far from our error."""
     ours = late_max_abs(paper_cosim["time"], paper_cosim["plant.theta_b"])

@@ -53,7 +53,7 @@ def test_tau_ext_adds_to_the_disturbance(fmus, open_fmu):
 
 
 def test_uncontrolled_plant_falls_cleanly(fmus, open_fmu):
-    """u = 0: the body falls; fallen becomes true, theta_b stays at exactly -pi/2, nothing is NaN."""
+    """u = 0: the body falls; fallen goes from 0 to 1, theta_b stays at exactly -pi/2, nothing is NaN."""
     plant = open_fmu(fmus / "MwipPlant.fmu")
     plant.start()
     fallen_vr = plant.vr["fallen"]
@@ -62,8 +62,8 @@ def test_uncontrolled_plant_falls_cleanly(fmus, open_fmu):
         plant.step(k * 1e-3, 1e-3)
         x = plant.get(*STATE)
         assert all(math.isfinite(v) for v in x) and abs(x[2]) <= math.pi / 2
-        seen.append(plant.fmu.getBoolean([fallen_vr])[0])
-    assert seen[-1] and not seen[0]
+        seen.append(plant.fmu.getReal([fallen_vr])[0])  # a Real 0/1: every master can read it
+    assert seen[0] == 0.0 and seen[-1] == 1.0 and set(seen) == {0.0, 1.0}
     assert plant.get("theta_b")[0] == -math.pi / 2
     assert plant.get("omega_w", "omega_b") == [0.0, 0.0]
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pythonfmu import Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 
 from ..core.components import PlantModel
@@ -18,7 +19,7 @@ class MwipPlant(MwipSlave):
 
     The motor torque ``u`` and the extra torque ``tau_ext`` are held over each
     communication step. A fall (``|theta_b|`` reaching pi/2) freezes the state
-    at the fall, sets ``fallen`` and logs a warning once.
+    at the fall, sets ``fallen`` to 1 and logs a warning once.
 
     Parameters
     ----------
@@ -88,11 +89,14 @@ class MwipPlant(MwipSlave):
         )
         for i, (name, unit, text) in enumerate(zip(STATE, STATE_UNITS, descriptions)):
             self.output(name, f"{text} [{unit}]", (lambda i=i: self.core.state[i]), depends_on=())
+        # A Real 0/1, not a Boolean: a master that reads every output with fmi2GetReal reads it too.
         self.output(
             "fallen",
-            "True once |theta_b| of eq. (4) has reached pi/2; the state is then frozen (boolean, no unit)",
-            lambda: self.core.fallen,
+            "1 once |theta_b| of eq. (4) has reached pi/2, else 0; the state is then frozen (a Real flag, so that "
+            "masters reading every output with fmi2GetReal read it) [1]",
+            lambda: 1.0 if self.core.fallen else 0.0,
             depends_on=(),
+            variability=Fmi2Variability.discrete,
         )
 
     def _set_u(self, value: float) -> None:
@@ -142,7 +146,7 @@ class MwipPlant(MwipSlave):
             self._fall_logged = True
             self.log(
                 f"the body has fallen: theta_b reached {plant.state[2]:+.6f} rad at t = {plant.t_fall:.6f} s; "
-                "the state is frozen from then on (theta_b = +-pi/2, zero velocities, fallen = true)",
+                "the state is frozen from then on (theta_b = +-pi/2, zero velocities, fallen = 1)",
                 Fmi2Status.warning,
             )
         return True

@@ -213,7 +213,14 @@ class Variables:
         guarded = guard_input(self, name, getter, setter)
         self.declare(name, description, Fmi2Causality.input, Fmi2Variability.continuous, getter, guarded)
 
-    def output(self, name: str, description: str, getter: Callable[[], Any], depends_on: Sequence[str]) -> None:
+    def output(
+        self,
+        name: str,
+        description: str,
+        getter: Callable[[], Any],
+        depends_on: Sequence[str],
+        variability: Fmi2Variability = Fmi2Variability.continuous,
+    ) -> None:
         """Declare an output with ``initial="exact"`` and its dependencies.
 
         Parameters
@@ -226,6 +233,8 @@ class Variables:
             Returns the current value.
         depends_on : sequence of str
             Inputs it depends on at the same instant (empty: none).
+        variability : pythonfmu.Fmi2Variability, optional
+            Continuous (default), or discrete for a Real that changes only at instants (a flag).
         """
         self._raw_getters[name] = getter  # the fast paths of get_real/get_boolean call it unguarded
         guarded = guard_getter(self, name, getter)
@@ -233,7 +242,7 @@ class Variables:
             name,
             description,
             Fmi2Causality.output,
-            Fmi2Variability.continuous,
+            variability,
             guarded,
             initial=Fmi2Initial.exact,
             depends_on=depends_on,

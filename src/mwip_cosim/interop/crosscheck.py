@@ -52,7 +52,7 @@ from mwip_cosim.scenario.metrics import late_max_abs
 
 #: The masters ``mwip-cosim crosscheck`` runs, in table order: ours, two other tools', and masters of our own
 #: that initialize as some tools do (:mod:`mwip_cosim.interop.peers`).
-MASTERS = ("mwip-cosim", "fmpy-ssp", "libcosim", "zeroed-inputs", "zeroed-inputs-jacobi")
+MASTERS = ("mwip-cosim", "fmpy-ssp", "libcosim", "real-only", "zeroed-inputs", "zeroed-inputs-jacobi")
 
 #: Masters reported beside the others but not held to :data:`TOLERANCES`, with the reason.
 NOT_JUDGED = {
@@ -218,7 +218,7 @@ def _peer(fmus: str | Path, controller: str, stop_time: float, step: float, beha
     t0 = time.perf_counter()
     result = simulate_peer(fmus, behaviour, controller, stop_time, step)
     wall = time.perf_counter() - t0
-    exchange = "Jacobi" if behaviour.endswith("jacobi") else "Gauss-Seidel, plant first"
+    exchange = {"real-only": "Gauss-Seidel", "zeroed-inputs": "Gauss-Seidel, plant first"}.get(behaviour, "Jacobi")
     return MasterRun(behaviour, exchange, result["time"], {n: result[n] for n in SIGNALS}, wall)
 
 
@@ -320,9 +320,9 @@ def crosscheck(
     if "libcosim" in masters:
         say("crosscheck: libcosim (libcosimpy)")
         runs.append(_libcosim(fmus, controller, stop_time, step))
-    for behaviour in ("zeroed-inputs", "zeroed-inputs-jacobi"):
+    for behaviour in ("real-only", "zeroed-inputs", "zeroed-inputs-jacobi"):
         if behaviour in masters:
-            say(f"crosscheck: {behaviour} (zeros before initialization)")
+            say(f"crosscheck: {behaviour} (a master of our own, mwip_cosim.interop.peers)")
             runs.append(_peer(fmus, controller, stop_time, step, behaviour))
     for run in runs:
         run.late = late_max_abs(run.time, run.signals["plant.theta_b"])

@@ -6,6 +6,10 @@ seen in co-simulation tools:
 =========================  ==================================================================================
 behaviour                  what the master does
 =========================  ==================================================================================
+``real-only``              reads every output with ``fmi2GetReal`` and writes every input with ``fmi2SetReal``,
+                           whatever its type; exchanges in Initialization Mode and then as ours (Gauss-Seidel,
+                           the controller's inputs set before its ``u`` is read). With ``fallen`` a Boolean, its
+                           very first read failed; it is a Real 0/1 now
 ``zeroed-inputs``          ignores the inputs' start values: writes 0 to every input before initialization,
                            passes nothing in Initialization Mode, and the plant's outputs only from the first
                            communication step on; Gauss-Seidel with the plant stepped first (the controller
@@ -32,7 +36,7 @@ from mwip_cosim.master import CosimError
 from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME, STATES, closed_loop_fmus
 
 #: The behaviours of :func:`simulate_peer`, in table order.
-PEERS = ("zeroed-inputs", "zeroed-inputs-jacobi")
+PEERS = ("real-only", "zeroed-inputs", "zeroed-inputs-jacobi")
 
 
 class _Slave:
@@ -45,6 +49,7 @@ class _Slave:
         self.md = read_model_description(str(path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.inputs = [v.valueReference for v in self.md.modelVariables if v.causality == "input"]
+        self.outputs = [v.valueReference for v in self.md.modelVariables if v.causality == "output"]
         self.dir = extract(str(path))
         self.fmu = FMU2Slave(
             guid=self.md.guid,
@@ -113,21 +118,35 @@ def simulate_peer(
         u_c, u_p = [ctrl.vr["u"]], [plant.vr["u"]]
         for name, slave in slaves.items():
             slave.fmu.setupExperiment(startTime=0.0)
-            # The inputs' start values are ignored: every input is 0 from here to the first exchange.
-            slave.fmu.setReal(slave.inputs, [0.0] * len(slave.inputs))
+            if behaviour != "real-only":
+                # The inputs' start values are ignored: every input is 0 from here to the first exchange.
+                slave.fmu.setReal(slave.inputs, [0.0] * len(slave.inputs))
             for ref, value in (parameters or {}).items():
                 instance, _, var = ref.partition(".")
                 if instance == name:
                     slave.fmu.setReal([slave.vr[var]], [float(value)])
         for slave in slaves.values():
             slave.fmu.enterInitializationMode()
+        if behaviour == "real-only":
+            # Every output with fmi2GetReal (the fall flag among them), in Initialization Mode already.
+            outputs = dict(zip(plant.outputs, plant.fmu.getReal(plant.outputs)))
+            ctrl.fmu.setReal(c_in, [outputs[vr] for vr in x_vr])
+            plant.fmu.setReal(u_p, ctrl.fmu.getReal(u_c))
         for slave in slaves.values():
             slave.fmu.exitInitializationMode()
         rows = np.empty((n, len(STATES) + 1))
         u = ctrl.fmu.getReal(u_c)
         for k in range(n):
             t = k * step
-            if behaviour == "zeroed-inputs":
+            if behaviour == "real-only":  # as ours: step on the exchange of t_k, then exchange at t_k+1
+                plant.fmu.doStep(t, step)
+                ctrl.fmu.doStep(t, step)
+                outputs = dict(zip(plant.outputs, plant.fmu.getReal(plant.outputs)))
+                x = [outputs[vr] for vr in x_vr]
+                ctrl.fmu.setReal(c_in, x)
+                u = [dict(zip(ctrl.outputs, ctrl.fmu.getReal(ctrl.outputs)))[u_c[0]]]
+                plant.fmu.setReal(plant.inputs, [u[0] if vr == u_p[0] else 0.0 for vr in plant.inputs])
+            elif behaviour == "zeroed-inputs":
                 plant.fmu.setReal(u_p, u)
                 plant.fmu.doStep(t, step)
                 x = plant.fmu.getReal(x_vr)

@@ -69,9 +69,9 @@ def write_crosscheck(report: CrosscheckReport, out: str | Path) -> None:
         f"# Cross-check of the closed loop: {report.controller}, 0–{report.stop_time:g} s, h = {report.step:g} s",
         "",
         "The same FMU files in every master; fmpy's runs the SSP package `closed_loop.ssp` written beside this file. "
-        "`zeroed-inputs` and `zeroed-inputs-jacobi` are masters of our own (`mwip_cosim.interop.peers`) that write 0 "
-        "to every input before initialization and pass the plant's outputs only from the first step on, as some "
-        "tools do.",
+        "`real-only`, `zeroed-inputs` and `zeroed-inputs-jacobi` are masters of our own (`mwip_cosim.interop.peers`) "
+        "that do as some tools do: read every output with fmi2GetReal; write 0 to every input before "
+        "initialization and pass the plant's outputs only from the first step on.",
         "Every difference is measured against our Gauss-Seidel run (`mwip-cosim`).",
         "",
         crosscheck_table(report),

@@ -4,7 +4,7 @@ Not a timed test: it measures and reports. On the same FMU files it times
 
 1. our master on the paper's scenario (30 s at 1 ms, TSMC-NDO), as ``simulate_closed_loop``;
 2. a raw-ctypes Gauss-Seidel loop on the same FMUs, with the calls our master makes per step
-   (2 ``fmi2DoStep``, 2 ``fmi2SetReal``, 2 ``fmi2GetReal``, 1 ``fmi2GetBoolean``) through
+   (2 ``fmi2DoStep``, 2 ``fmi2SetReal``, 2 ``fmi2GetReal``: the fall flag is a Real) through
    preallocated arrays: the floor for any Python master on these FMUs;
 3. the same raw loop on *trivial* FMUs (same interface, ``do_step`` does nothing): the FMI-call floor
    of the FMUs' runtime itself;
@@ -74,7 +74,7 @@ RUNTIMES = (("ours", "our runtime"), ("stock", "stock runtime preloaded"))
 
 _TRIVIAL = '''"""A trivial FMU for mwip-cosim bench: the interface of {model}, no computation."""
 {preamble}
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 
 
 class {name}(Fmi2Slave):
@@ -87,10 +87,6 @@ class {name}(Fmi2Slave):
             setattr(self, n, 0.0)
             self.register_variable(Real(n, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
                                         initial=Fmi2Initial.exact))
-        for n in {flags!r}:
-            setattr(self, n, False)
-            self.register_variable(Boolean(n, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
-                                           initial=Fmi2Initial.exact))
 
     def do_step(self, current_time, step_size):
         return True
@@ -107,8 +103,8 @@ ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))  # the stock runtime's d
 """
 
 _TRIVIAL_SPECS = {
-    "plant": ("MwipBenchTrivialPlant", PLANT_INPUTS, STATES, (FALL_OUTPUT,)),
-    "controller": ("MwipBenchTrivialController", STATES, CONTROLLER_OUTPUTS, ()),
+    "plant": ("MwipBenchTrivialPlant", PLANT_INPUTS, (*STATES, FALL_OUTPUT)),
+    "controller": ("MwipBenchTrivialController", STATES, CONTROLLER_OUTPUTS),
 }
 
 
@@ -161,10 +157,8 @@ def build_trivial_fmus(out: Path, stock: bool = False) -> dict[str, Path]:
         tmp = Path(tmp)
         runtime = None if stock else {"linux64": compile_runtime(tmp)}
         preamble = _STOCK_DEFECT_WORKAROUND if stock else ""
-        for role, (name, inputs, outputs, flags) in _TRIVIAL_SPECS.items():
-            text = _TRIVIAL.format(
-                model=role, name=name, inputs=inputs, outputs=outputs, flags=flags, preamble=preamble
-            )
+        for role, (name, inputs, outputs) in _TRIVIAL_SPECS.items():
+            text = _TRIVIAL.format(model=role, name=name, inputs=inputs, outputs=outputs, preamble=preamble)
             script = tmp / f"{name.lower()}{'_stock' if stock else ''}.py"
             fmus[role] = _build_fmu(script, text, name, out / f"{name}.fmu", stock, runtime)
     return fmus
@@ -212,7 +206,8 @@ def raw_loop(fmus: dict[str, Path], stop_time: float, step: float) -> float:
     """Wall time of a raw-ctypes Gauss-Seidel loop over a plant and a controller FMU.
 
     Per step, the calls our master makes: both ``fmi2DoStep``, the plant's outputs into the
-    controller's inputs, the controller's outputs, ``u`` into the plant, the plant's Boolean.
+    controller's inputs (with the fall flag, a Real, in the same call), the controller's outputs, ``u`` into
+    the plant.
 
     Parameters
     ----------
@@ -232,22 +227,21 @@ def raw_loop(fmus: dict[str, Path], stop_time: float, step: float) -> float:
     p = Instance("plant", fmus["plant"], log, False)
     c = Instance("controller", fmus["controller"], log, False)
     try:
-        x_vr = (ctypes.c_uint * 4)(*[p.variable(n).valueReference for n in STATES])
+        # The state and the fall flag (a Real) in one fmi2GetReal; the state, the first four, into the controller.
+        x_vr = (ctypes.c_uint * 5)(*[p.variable(n).valueReference for n in (*STATES, FALL_OUTPUT)])
         xin_vr = (ctypes.c_uint * 4)(*[c.variable(n).valueReference for n in STATES])
         y_vr = (ctypes.c_uint * len(c.real_outputs))(*[v.valueReference for v in c.real_outputs])
         uin_vr = (ctypes.c_uint * 1)(p.variable("u").valueReference)
-        f_vr = (ctypes.c_uint * 1)(p.variable("fallen").valueReference)
-        x, y, flag = (ctypes.c_double * 4)(), (ctypes.c_double * len(c.real_outputs))(), (ctypes.c_int * 1)()
+        x, y = (ctypes.c_double * 5)(), (ctypes.c_double * len(c.real_outputs))()
         for inst in (p, c):
             inst.fmu.setupExperiment(startTime=0.0)
             inst.fmu.enterInitializationMode()
-        gp, sc, gc, sp, gb = p.raw_get_real, c.raw_set_real, c.raw_get_real, p.raw_set_real, p.raw_get_boolean
+        gp, sc, gc, sp = p.raw_get_real, c.raw_set_real, c.raw_get_real, p.raw_set_real
         pc, cc = p.component, c.component
-        xa, ya, fa = ctypes.addressof(x), ctypes.addressof(y), ctypes.addressof(flag)
+        xa, ya = ctypes.addressof(x), ctypes.addressof(y)
 
         def exchange() -> None:
-            gp(pc, x_vr, 4, xa)
-            gb(pc, f_vr, 1, fa)
+            gp(pc, x_vr, 5, xa)
             sc(cc, xin_vr, 4, xa)
             gc(cc, y_vr, len(y), ya)
             sp(pc, uin_vr, 1, ya)
