@@ -66,40 +66,39 @@ def test_feedthrough_and_single_correction(fmus, open_fmu):
         prev = x
 
 
-def test_initial_values_are_latched_at_exit_initialization(fmus, open_fmu):
-    """Zeros set after exitInitializationMode move neither v(t) nor z(0): FMI fixes initial values there.
+@pytest.mark.parametrize("later", [(0.0, 0.0, 0.3, 0.0), (0.0, 0.0, 0.0, 0.0)], ids=["other-state", "zeros"])
+def test_initial_values_are_latched_at_exit_initialization(fmus, open_fmu, later):
+    """Inputs set after exitInitializationMode move neither v(t) nor z(0): FMI fixes initial values there.
 
-    This is what makes a master that feeds 0.0 to every input at its first step (fmpy's ``simulate_ssp``)
-    start the paper's loop from the right cubic.
+    Zeros are what a master that feeds 0.0 to every input at its first step (fmpy's ``simulate_ssp``) sets;
+    another state what a master that steps the plant first hands to the controller's first step.
     """
     g = TSMC_NDO_GAINS
     ctrl = open_fmu(fmus / "TsmcNdoController.fmu")
     x0 = (0.0, 0.1, -0.2, 0.05)
     ctrl.start(**dict(zip(INPUTS, x0)))
-    zeros = (0.0, 0.0, 0.0, 0.0)
-    ctrl.set(**dict(zip(INPUTS, zeros)))  # before the first step, after initialization
+    ctrl.set(**dict(zip(INPUTS, later)))  # before the first step, after initialization
     a = cubic_coefficients(x0[2], x0[3], g.Tf)
     z0 = initial_observer_state(g.X, x0[1], x0[3])
-    assert ctrl.get(*OUTPUTS) == expected_outputs(zeros, 0.0, a, z0)
+    assert ctrl.get(*OUTPUTS) == expected_outputs(later, 0.0, a, z0)
     ctrl.step(0.0, 1e-3)
     ctrl.set(theta_b=0.25)
     assert ctrl.get("v")[0] == reference_trajectory(1e-3, a, g.Tf)[0]
 
 
-def test_x0_is_taken_again_at_the_first_step_from_a_master_that_wrote_zeros(fmus, open_fmu):
-    """A master that wrote 0 before initialization and sets the plant's outputs only for the first step: that
-    step takes x(0) from them (the cubic and z(0)); the outputs read before it keep the latched start."""
+def test_x0_is_taken_again_after_a_start_frozen_from_zeros(fmus, open_fmu):
+    """A master that wrote 0 before initialization and sets the plant's outputs only after it: x(0) (the cubic
+    and z(0)) comes from the first of them, and the outputs read then already use it (u is what is held)."""
     g = TSMC_NDO_GAINS
     ctrl = open_fmu(fmus / "TsmcNdoController.fmu")
     ctrl.start(**dict(zip(INPUTS, (0.0, 0.0, 0.0, 0.0))))
     x1 = (0.0, 0.01, -0.17, 0.02)
     ctrl.set(**dict(zip(INPUTS, x1)))
-    zero_cubic = cubic_coefficients(0.0, 0.0, g.Tf)
-    assert ctrl.get(*OUTPUTS) == expected_outputs(x1, 0.0, zero_cubic, initial_observer_state(g.X, 0.0, 0.0))
-    ctrl.step(0.0, 1e-3)
     a = cubic_coefficients(x1[2], x1[3], g.Tf)
+    assert ctrl.get(*OUTPUTS) == expected_outputs(x1, 0.0, a, initial_observer_state(g.X, x1[1], x1[3]))
+    ctrl.step(0.0, 1e-3)
     assert ctrl.get("v")[0] == reference_trajectory(1e-3, a, g.Tf)[0]
-    # Only the first step: inputs changed later are samples.
+    # Once: inputs changed later are samples.
     ctrl.set(theta_b=0.1)
     ctrl.step(1e-3, 1e-3)
     assert ctrl.get("v")[0] == reference_trajectory(2e-3, a, g.Tf)[0]

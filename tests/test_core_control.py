@@ -15,9 +15,11 @@ from strategies import LAW_POINTS
 from mwip.core import (
     NOMINAL,
     TSMC_NDO_GAINS,
+    TsmcGains,
     accelerations,
     cubic_coefficients,
     inertia,
+    initial_observer_state,
     nominal_body_dynamics,
     observer_gain,
     observer_rhs,
@@ -29,7 +31,7 @@ from mwip.core import (
     switching_gain,
     tsmc_ndo_torque,
 )
-from mwip.core.components import TsmcNdoController
+from mwip.core.components import TsmcController, TsmcNdoController
 from mwip_cosim.reference.inprocess import COLUMNS, simulate_inprocess
 
 
@@ -129,30 +131,46 @@ def test_controller_correction_is_idempotent():
         b.step(k * 1e-3, 1e-3)
 
 
-def test_the_first_step_takes_x0_again_only_from_changed_inputs_not_all_zero():
-    """The start frozen at initialization is kept unless the first step's inputs differ and are not all zero."""
+def test_x0_is_taken_again_only_after_a_start_frozen_from_zeros():
+    """The start frozen at initialization is kept unless it was all zero and non-zero inputs come before the
+    first step ends; then the cubic, z(0) and the torque read are all from those inputs, once."""
     g = TSMC_NDO_GAINS
-    x0, zeros = (0.0, 0.1, -0.17, 0.05), (0.0, 0.0, 0.0, 0.0)
+    x0, x1, zeros = (0.0, 0.1, -0.17, 0.05), (0.0, 0.12, -0.16, 0.04), (0.0, 0.0, 0.0, 0.0)
 
     def first_step(at_init, at_step):
         c = TsmcNdoController(NOMINAL, g, inputs=at_init)
         c.start()
         for i, v in enumerate(at_step):
             c.set_input(i, v)
+        u = c.outputs()[0]
         c.step(0.0, 1e-3)
         later = TsmcNdoController(NOMINAL, g)
         later.restore(json.loads(json.dumps(c.snapshot())))  # what a saved FMU state carries
         assert later.start_inputs == c.start_inputs
-        return c.start_inputs, c.coefficients
+        return c.start_inputs, c.coefficients, c.last_step[1] == u, c.last_step[2]
 
-    latched = (x0, cubic_coefficients(x0[2], x0[3], g.Tf))
-    assert first_step(x0, x0) == latched  # our master: the same inputs, nothing taken again
-    assert first_step(x0, zeros) == latched  # fmpy's SSP master: zeros at the first step are no state
-    assert first_step(zeros, x0) == latched  # zeros before initialization, the plant's x at the first step
-    # Only the first step: a later change is a sample.
-    c = TsmcNdoController(NOMINAL, g, inputs=x0)
+    def latched(x):
+        return x, cubic_coefficients(x[2], x[3], g.Tf), True, initial_observer_state(g.X, x[1], x[3])
+
+    assert first_step(x0, x0) == latched(x0)  # our master: the same inputs
+    assert first_step(x0, zeros) == latched(x0)  # fmpy's SSP master: zeros at the first step are no state
+    assert first_step(x0, x1) == latched(x0)  # a master that steps the plant first: x(t1) is a sample
+    assert first_step(zeros, x1) == latched(x1)  # zeros before initialization: x(0) from the first state
+    # Once: a later change is a sample.
+    c = TsmcNdoController(NOMINAL, g, inputs=zeros)
     c.start()
+    c.set_input(2, -0.17)
     c.step(0.0, 1e-3)
     c.set_input(2, 0.3)
     c.step(1e-3, 1e-3)
-    assert c.start_inputs == x0
+    assert c.start_inputs == (0.0, 0.0, -0.17, 0.0)
+
+
+def test_the_tsmc_baseline_takes_x0_again_after_a_start_frozen_from_zeros():
+    """The rule is the shared controller's: the TSMC of ref. [14] designs its cubic from the first state too."""
+    gains = TsmcGains()
+    c = TsmcController(NOMINAL, gains, inputs=(0.0, 0.0, 0.0, 0.0))
+    c.start()
+    c.set_input(2, -0.17)
+    c.step(0.0, 1e-3)
+    assert c.coefficients == cubic_coefficients(-0.17, 0.0, gains.Tf)

@@ -113,7 +113,7 @@ def test_plain_simulate_ssp_call_runs_the_paper_loop(ssp):
 # -- three masters -----------------------------------------------------------------------------
 
 
-def test_the_three_masters_agree_within_the_stated_tolerances(report):
+def test_every_master_agrees_within_the_stated_tolerances(report):
     assert report.agrees, report.disagreement()
     runs = {r.master: r for r in report.runs}
     assert set(runs) == {

@@ -566,6 +566,7 @@ def build_parser() -> argparse.ArgumentParser:
     argparse.ArgumentParser
         The parser, one subparser per subcommand.
     """
+    from mwip_cosim.interop.crosscheck import MASTERS as CROSSCHECK_MASTERS
     from mwip_cosim.scenario import CONTROLLERS, PAPER_STEP, PAPER_STOP_TIME
 
     parser = argparse.ArgumentParser(
@@ -635,8 +636,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--master",
         dest="masters",
         action="append",
-        choices=["mwip-cosim", "fmpy-ssp", "libcosim"],
-        help="run only this master (repeatable; default all three)",
+        choices=list(CROSSCHECK_MASTERS),
+        help="run only this master (repeatable; default all of them)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(execute=cmd_crosscheck)

@@ -153,11 +153,13 @@ class SampledController:
     values. Without an explicit call, the first :meth:`step` starts.
 
     Some masters write 0 to every input before initialization and the plant's
-    outputs only from the first step on: the first :meth:`step` then takes
-    ``x(0)`` again, from its inputs, when they differ from those frozen by
-    :meth:`start` and are not all zero (a master that feeds 0 to every input
-    at its first step, as fmpy's SSP master does, keeps the start frozen at
-    initialization).
+    outputs only later. When the inputs :meth:`start` froze were all zero,
+    ``x(0)`` is taken again, once, from the first inputs not all zero that are
+    set before the first :meth:`step` ends: at the first read of the outputs
+    after they are set, so that the torque read then is the one the
+    controller holds. A start frozen from any other inputs is kept (a master
+    that feeds 0 to every input at its first step, as fmpy's SSP master does,
+    or one that steps the plant first and hands ``x(t_1)`` to the first step).
 
     Parameters
     ----------
@@ -201,6 +203,10 @@ class SampledController:
             ``(u [N.m], S [rad/s], tau_d1_hat [N.m], tau_d2_hat [N.m], v [rad])``.
         """
         if self._outputs is None:
+            if self._start_again():
+                # x(0) from these inputs: the master wrote zeros before initialization, the plant's state only now.
+                self.coefficients = None
+                self.start()
             self._outputs = self._evaluate()
         return self._outputs
 
@@ -220,11 +226,11 @@ class SampledController:
         self._outputs = None
 
     def _start_again(self) -> bool:
-        """At the first step: the inputs changed since :meth:`start`, to values not all zero."""
+        """Before the first step ends: the start was frozen from zeros, and the inputs are not all zero now."""
         return (
             self.t == self.start_time
             and self.start_inputs is not None
-            and tuple(self.inputs) != self.start_inputs
+            and not any(self.start_inputs)
             and any(self.inputs)
         )
 
@@ -249,8 +255,6 @@ class SampledController:
         h : float
             Communication step [s], > 0.
         """
-        if self._start_again():
-            self.coefficients = None  # x(0) from these inputs: the master set the plant's only now
         self.start()
         u = self.outputs()[0]
         self._advance(u, h)

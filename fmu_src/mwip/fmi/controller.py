@@ -76,8 +76,8 @@ class ControllerSlave(MwipSlave):
         for i, (name, unit, text) in enumerate(zip(STATE, STATE_UNITS, self.input_texts)):
             self.input(
                 name,
-                f"{text}; start: the paper's initial state; x(0) is its value at exitInitializationMode, or at the "
-                f"first doStep if the inputs changed by then to values not all zero [{unit}]",
+                f"{text}; start: the paper's initial state; x(0) is its value at exitInitializationMode, or, if all "
+                f"four inputs were 0 there, their first values not all 0 set before the first doStep ends [{unit}]",
                 (lambda i=i: self._inputs[i]),
                 (lambda v, i=i: self._set_input(i, v)),
             )

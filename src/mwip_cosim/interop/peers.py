@@ -6,10 +6,11 @@ seen in co-simulation tools:
 =========================  ==================================================================================
 behaviour                  what the master does
 =========================  ==================================================================================
-``real-only``              reads every output with ``fmi2GetReal`` and writes every input with ``fmi2SetReal``,
-                           whatever its type; exchanges in Initialization Mode and then as ours (Gauss-Seidel,
-                           the controller's inputs set before its ``u`` is read). With ``fallen`` a Boolean, its
-                           very first read failed; it is a Real 0/1 now
+``real-only``              reads every output with ``fmi2GetReal`` (the plant's fall flag among them) and
+                           writes the plant's every input with ``fmi2SetReal``, whatever their types; exchanges in
+                           Initialization Mode and then as ours (Gauss-Seidel, the controller's inputs set
+                           before its ``u`` is read). With ``fallen`` a Boolean, its very first read failed; it
+                           is a Real 0/1 now
 ``zeroed-inputs``          ignores the inputs' start values: writes 0 to every input before initialization,
                            passes nothing in Initialization Mode, and the plant's outputs only from the first
                            communication step on; Gauss-Seidel with the plant stepped first (the controller
@@ -60,8 +61,12 @@ class _Slave:
         self.fmu.instantiate()
 
     def close(self) -> None:
+        from fmpy.fmi1 import FMICallException
+
         try:
             self.fmu.terminate()
+        except FMICallException:
+            pass  # an instance that never finished initialization refuses to terminate: it is freed all the same
         finally:
             self.fmu.freeInstance()
             shutil.rmtree(self.dir, ignore_errors=True)

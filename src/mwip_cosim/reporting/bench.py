@@ -12,7 +12,7 @@ from pathlib import Path
 from mwip_cosim.files import atomic_savefig, atomic_write_json, atomic_write_text
 from mwip_cosim.reporting.plots import pyplot
 from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME
-from mwip_cosim.studies.bench import C_HOST_CALLS, RUNTIMES, measure_bench
+from mwip_cosim.studies.bench import C_HOST_CALLS, CALLS_PER_STEP, RUNTIMES, measure_bench
 
 
 def write_bench(report: dict, out: str | Path) -> None:
@@ -82,9 +82,9 @@ def bench_markdown(report: dict) -> str:
         f"- Our master costs {a['master_overhead_us_per_step']:.1f} µs per step over the raw loop on the same FMUs "
         f"({fmus_cost:.1f} µs): the FMUs are almost all of it.",
         f"- The FMUs' cost is the math ({math_cost:.1f} µs per step in plain Python, measured by the in-process "
-        f"loop) plus the FMI bridge, our runtime called through ctypes ({trivial:.1f} µs for the 7 calls of a step "
-        f"on trivial FMUs, about {a['fmi_call_us']:.1f} µs per call), plus the adapters. No Python master can go "
-        f"below their sum with these FMUs: {a['python_floor_s']:.2f} s for the scenario.",
+        f"loop) plus the FMI bridge, our runtime called through ctypes ({trivial:.1f} µs for the {CALLS_PER_STEP} "
+        f"calls of a step on trivial FMUs, about {a['fmi_call_us']:.1f} µs per call), plus the adapters. No Python "
+        f"master can go below their sum with these FMUs: {a['python_floor_s']:.2f} s for the scenario.",
         f"- Against fmpy's `simulate_ssp` ({res['fmpy simulate_ssp']['us_per_step']:.1f} µs): the ratio of two "
         "masters that run the same FMUs is at most (their overhead + FMUs) / (our overhead + FMUs); the FMUs' share "
         "bounds it.",

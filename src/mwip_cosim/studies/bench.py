@@ -69,6 +69,9 @@ GOALS = (
 #: The single calls of ``fmi_host calls``: its output key and the label in the report.
 C_HOST_CALLS = (("getReal4_us", "fmi2GetReal of 4"), ("setReal1_us", "fmi2SetReal of 1"), ("doStep_us", "fmi2DoStep"))
 
+#: FMI calls per step of the raw loop (:func:`raw_loop`): 2 fmi2DoStep, 2 fmi2SetReal, 2 fmi2GetReal.
+CALLS_PER_STEP = 6
+
 #: The two runtimes of the C host section: ours, and pythonfmu 0.7's stock one (for the comparison only).
 RUNTIMES = (("ours", "our runtime"), ("stock", "stock runtime preloaded"))
 
@@ -509,7 +512,7 @@ class BenchReport:
         dict
             ``against_raw_loop`` (each master's median over the raw loop's on the same FMUs),
             ``master_overhead_us_per_step`` (ours over that raw loop), ``fmi_call_us`` (a call on trivial
-            FMUs, 7 per step), ``python_floor_s`` (math plus FMI calls over the scenario: no Python master
+            FMUs, 6 per step), ``python_floor_s`` (math plus FMI calls over the scenario: no Python master
             goes below it), and for the C host ``c_host_loop_us_per_step`` per runtime,
             ``c_host_loop_gap_us``, ``c_host_calls_gap_us``, ``c_host_stock_over_ours`` per single call and
             ``c_host_stock_exit_statuses`` (the non-zero ones).
@@ -524,7 +527,7 @@ class BenchReport:
         return {
             "against_raw_loop": {name: r["median_s"] / floor for name, r in res.items()},
             "master_overhead_us_per_step": res["mwip-cosim"]["us_per_step"] - fmus_cost,
-            "fmi_call_us": trivial / 7,
+            "fmi_call_us": trivial / CALLS_PER_STEP,
             "python_floor_s": (math_cost + trivial) * n * 1e-6,
             "c_host_loop_us_per_step": loop,
             "c_host_loop_gap_us": loop["stock"] - loop["ours"],
