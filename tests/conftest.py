@@ -11,6 +11,7 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from mwip_cosim.build import unpack_fmu as unpack
+from mwip_cosim.interop.peers import FmuSlave
 
 settings.register_profile("ci", max_examples=200, deadline=None, derandomize=True, database=None, print_blob=True)
 settings.register_profile(
@@ -91,22 +92,8 @@ def unpacked(fmus, tmp_path_factory) -> dict[str, Path]:
     return {fmu.stem: unpack(fmu, out) for fmu in sorted(fmus.glob("*.fmu"))}
 
 
-class FmuHandle:
-    """A directly driven FMU instance (fmpy's FMU2Slave) with variables by name."""
-
-    def __init__(self, path: Path, name: str) -> None:
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
-
-        self.md = read_model_description(str(path))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.fmu = FMU2Slave(
-            guid=self.md.guid,
-            unzipDirectory=extract(str(path)),
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=name,
-        )
-        self.fmu.instantiate()
+class FmuHandle(FmuSlave):
+    """A directly driven FMU instance (fmpy's FMU2Slave, :class:`~mwip_cosim.interop.peers.FmuSlave`) by name."""
 
     def start(self, start_time: float = 0.0, **values: float) -> None:
         self.fmu.setupExperiment(startTime=start_time)
@@ -123,10 +110,6 @@ class FmuHandle:
 
     def step(self, t: float, h: float) -> None:
         self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-
-    def close(self) -> None:
-        self.fmu.terminate()
-        self.fmu.freeInstance()
 
 
 @pytest.fixture

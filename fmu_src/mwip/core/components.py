@@ -203,7 +203,7 @@ class SampledController:
             ``(u [N.m], S [rad/s], tau_d1_hat [N.m], tau_d2_hat [N.m], v [rad])``.
         """
         if self._outputs is None:
-            if self._start_again():
+            if self.t == self.start_time and self._start_again():  # no call per step after the first
                 # x(0) from these inputs: the master wrote zeros before initialization, the plant's state only now.
                 self.coefficients = None
                 self.start()

@@ -40,8 +40,16 @@ from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME, STATES, closed_loop
 PEERS = ("real-only", "zeroed-inputs", "zeroed-inputs-jacobi")
 
 
-class _Slave:
-    """One FMU through fmpy's FMU2Slave: extracted, instantiated, its variables by name."""
+class FmuSlave:
+    """One FMU through fmpy's FMU2Slave: extracted, instantiated, its variables by name (the tests drive FMUs so too).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The FMU file.
+    name : str
+        The instance name.
+    """
 
     def __init__(self, path: Path, name: str) -> None:
         from fmpy import extract, read_model_description
@@ -61,6 +69,7 @@ class _Slave:
         self.fmu.instantiate()
 
     def close(self) -> None:
+        """Terminate, free the instance and remove the extracted files."""
         from fmpy.fmi1 import FMICallException
 
         try:
@@ -113,10 +122,10 @@ def simulate_peer(
         raise CosimError(f"unknown master behaviour {behaviour!r}; choose one of {', '.join(PEERS)}")
     paths = closed_loop_fmus(fmus_dir, controller)
     n = round(stop_time / step)
-    slaves: dict[str, _Slave] = {}
+    slaves: dict[str, FmuSlave] = {}
     try:
         for name in ("plant", "controller"):
-            slaves[name] = _Slave(paths[name], name)
+            slaves[name] = FmuSlave(paths[name], name)
         plant, ctrl = slaves["plant"], slaves["controller"]
         x_vr = [plant.vr[s] for s in STATES]
         c_in = [ctrl.vr[s] for s in STATES]
@@ -176,4 +185,4 @@ def simulate_peer(
     return out
 
 
-__all__ = ["PEERS", "simulate_peer"]
+__all__ = ["PEERS", "FmuSlave", "simulate_peer"]
