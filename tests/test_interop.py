@@ -15,9 +15,13 @@ import pytest
 
 from mwip_cosim.interop.crosscheck import TOLERANCES, compare, crosscheck
 from mwip_cosim.interop.ssp import (
+    PARAMETER_FILE,
+    PARAMETER_SET,
     export_ssp,
     simulate_ssp_fmpy,
+    simulate_ssp_named,
     ssp_experiment,
+    ssp_named_parameters,
     ssp_parameter_set,
 )
 from mwip_cosim.master import CosimError
@@ -59,6 +63,25 @@ def test_ssd_and_ssv_validate_against_the_ssp_1_0_schemas(ssp, fmus):
     assert ssp_experiment(ssp) == (0.0, 30.0, 1e-3)
 
 
+def test_one_parameter_set_for_the_system_and_the_same_values_on_each_component(ssp):
+    """SSP 1.0's form: the system binds one set with hierarchical names; each component carries the same values
+    (bare names) in a set of the same name, for importers that read component bindings only (libcosim 0.11)."""
+    from fmpy.ssp.ssd import read_ssd, read_ssv
+
+    system = read_ssd(str(ssp)).system
+    assert [b.source for b in system.parameterBindings] == [PARAMETER_FILE]
+    whole = read_ssv(str(ssp), resource=PARAMETER_FILE)  # validated against the SSV schema
+    assert whole.name == PARAMETER_SET
+    values = {p.name: p.value for p in whole.parameters}
+    copies = {}
+    for component in system.elements:
+        (binding,) = component.parameterBindings
+        (copy,) = binding.parameterValues
+        assert copy.name == PARAMETER_SET and binding.source is None
+        copies.update({f"{component.name}.{p.name}": p.value for p in copy.parameters})
+    assert copies == values
+
+
 def test_only_connected_inputs_are_connectors(ssp):
     """fmpy 0.3 wires an unconnected input connector to the previous connection's source."""
     from fmpy.ssp.ssd import read_ssd
@@ -72,6 +95,7 @@ def test_bindings_state_every_parameter_and_tie_the_controller_start_to_the_plan
 
     path = export_ssp(fmus, tmp_path / "x.ssp", parameters={"plant.theta_b0": "-0.05", "controller.phi": 0.1})
     values = {p.name: p.value for p in ssp_parameter_set(path).parameters}
+    assert values == ssp_named_parameters(path)
     for component, fmu in (("plant", "MwipPlant.fmu"), ("controller", "TsmcNdoController.fmu")):
         md = read_model_description(str(fmus / fmu))
         assert {f"{component}.{v.name}" for v in md.modelVariables if v.causality == "parameter"} <= set(values)
@@ -101,6 +125,62 @@ def test_missing_fmus_are_refused(tmp_path):
         export_ssp(tmp_path, tmp_path / "x.ssp")
 
 
+#: A variant whose every value must reach its FMU: the start (plant), the layer (controller).
+VARIANT = {"plant.theta_b0": -0.1, "controller.phi": 0.1}
+
+
+@pytest.fixture(scope="module")
+def variant(fmus, tmp_path_factory):
+    """The package with ``--set`` values, and our master's run of the same values (the reference)."""
+    path = export_ssp(fmus, tmp_path_factory.mktemp("variant") / "variant.ssp", parameters=VARIANT)
+    ours = simulate_closed_loop(fmus, parameters=VARIANT)
+    assert ours.completed
+    return path, ours
+
+
+def _late(time, theta_b) -> float:
+    from mwip_cosim.scenario.metrics import late_max_abs
+
+    return late_max_abs(np.asarray(time), np.asarray(theta_b))
+
+
+def test_the_set_values_take_effect_in_fmpy_with_the_packages_parameter_file(variant):
+    """The user's call: ``simulate_ssp(path, parameter_set=read_ssv(path, resource=...))``, nothing of ours."""
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import read_ssv
+
+    path, ours = variant
+    r = simulate_ssp(
+        str(path), stop_time=30.0, step_size=1e-3, parameter_set=read_ssv(str(path), resource=PARAMETER_FILE)
+    )
+    assert r["plant.theta_b"][0] == pytest.approx(-0.1, abs=1e-4)  # the end of the first step from -0.1
+    late = _late(r["time"] + 1e-3, r["plant.theta_b"])
+    assert abs(late / _late(ours["time"], ours["plant.theta_b"]) - 1) <= 0.10
+
+
+def test_an_engine_applying_one_named_set_runs_the_variant_bit_for_bit(fmus, variant):
+    """Only the system's set applied (found first); without the controller's phi the run differs."""
+    path, ours = variant
+    run = simulate_ssp_named(path)
+    assert run.completed
+    for name in ("plant.theta_b", "controller.u"):
+        assert np.array_equal(run[name], ours[name]), name
+    plant_only = simulate_closed_loop(fmus, stop_time=5.0, parameters={"plant.theta_b0": -0.1})
+    assert not np.array_equal(plant_only["controller.u"], ours["controller.u"][: len(plant_only["time"])])
+    with pytest.raises(CosimError, match=f"no parameter set named 'plant'.*{PARAMETER_SET}"):
+        simulate_ssp_named(path, "plant")
+
+
+def test_libcosim_applies_the_set_values_of_the_package(variant):
+    """libcosim reads component bindings only: the components' copies carry the values there."""
+    from mwip_cosim.interop.libcosim import simulate_libcosim_ssp
+
+    path, ours = variant
+    r = simulate_libcosim_ssp(path)
+    assert r["plant.theta_b"][0] == -0.1
+    assert abs(_late(r["time"], r["plant.theta_b"]) / _late(ours["time"], ours["plant.theta_b"]) - 1) <= 0.10
+
+
 def test_plain_simulate_ssp_call_runs_the_paper_loop(ssp):
     """A user's bare ``simulate_ssp(file)`` applies no binding; the FMUs' start values are the paper's scenario."""
     from fmpy.ssp.simulation import simulate_ssp
@@ -121,6 +201,7 @@ def test_every_master_agrees_within_the_stated_tolerances(report):
         "mwip-cosim (Jacobi)",
         "fmpy-ssp",
         "libcosim",
+        "ssp-named-set",
         "real-only",
         "zeroed-inputs",
         "zeroed-inputs-jacobi",
@@ -128,6 +209,7 @@ def test_every_master_agrees_within_the_stated_tolerances(report):
     ours = runs["mwip-cosim"].late
     assert 5e-4 < ours < 7e-4  # the paper's loop, h = 1 ms
     assert runs["real-only"].checks["theta_b_all"] == 0.0  # every output read with fmi2GetReal: ours, exactly
+    assert runs["ssp-named-set"].checks["theta_b_all"] == 0.0  # the package, one named set: ours, exactly
     for name in ("fmpy-ssp", "libcosim", "real-only", "zeroed-inputs"):
         assert abs(runs[name].late / ours - 1) <= TOLERANCES["late_rel"]
         assert runs[name].checks["theta_b_late"] <= TOLERANCES["theta_b_late"]

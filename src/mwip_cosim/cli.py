@@ -625,7 +625,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "crosscheck",
-        help="run the closed loop in our master, fmpy's SSP master, libcosim and masters that zero the inputs",
+        help="run the closed loop in our master, fmpy's SSP master, libcosim and masters that initialize as other tools do",
     )
     p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
     p.add_argument("--controller", default="tsmc-ndo", choices=sorted(CONTROLLERS), help="controller FMU")

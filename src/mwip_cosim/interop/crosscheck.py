@@ -1,7 +1,8 @@
 """The closed loop in several masters, side by side: ours, fmpy's SSP master, libcosim, and masters of our own.
 
-Every master runs the same FMU files with the same connections; fmpy's runs
-them from the package of :func:`~.ssp.export_ssp`. They differ in the
+Every master runs the same FMU files with the same connections; fmpy's,
+libcosim's and ``ssp-named-set`` run them from the package of
+:func:`~.ssp.export_ssp`, as their users load it. They differ in the
 exchange at a communication point:
 
 ============  ============  =====================================================
@@ -14,6 +15,10 @@ libcosim      Jacobi        ``u`` reaches the plant one step later (a delay of
                             Initialization Mode
 fmpy SSP      Jacobi        the same, and every input is 0.0 at the first step
 ============  ============  =====================================================
+
+``ssp-named-set`` runs the same package in our master with exactly one
+parameter set applied, selected by name (:func:`~.ssp.simulate_ssp_named`), as
+some SSP engines do: it must give our run bit for bit.
 
 A Jacobi step delays ``u`` by one communication step. That is a first-order
 effect in ``h``: it moves the transient by up to about 2e-4 rad and the late
@@ -47,12 +52,20 @@ import numpy as np
 
 from mwip_cosim.extras import LIBCOSIM, require_extra
 from mwip_cosim.master import CosimError
-from mwip_cosim.scenario import CLOSED_LOOP, PAPER_STEP, PAPER_STOP_TIME, STATES, closed_loop_fmus, simulate_closed_loop
+from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME, STATES, simulate_closed_loop
 from mwip_cosim.scenario.metrics import late_max_abs
 
 #: The masters ``mwip-cosim crosscheck`` runs, in table order: ours, two other tools', and masters of our own
 #: that initialize as some tools do (:mod:`mwip_cosim.interop.peers`).
-MASTERS = ("mwip-cosim", "fmpy-ssp", "libcosim", "real-only", "zeroed-inputs", "zeroed-inputs-jacobi")
+MASTERS = (
+    "mwip-cosim",
+    "fmpy-ssp",
+    "libcosim",
+    "ssp-named-set",
+    "real-only",
+    "zeroed-inputs",
+    "zeroed-inputs-jacobi",
+)
 
 #: Masters reported beside the others but not held to :data:`TOLERANCES`, with the reason.
 NOT_JUDGED = {
@@ -193,21 +206,31 @@ def _ours(fmus: str | Path, controller: str, stop_time: float, step: float, algo
     )
 
 
-def _fmpy_ssp(fmus: str | Path, controller: str, stop_time: float, step: float, ssp: Path) -> MasterRun:
-    from mwip_cosim.interop.ssp import export_ssp, simulate_ssp_fmpy
+def _fmpy_ssp(ssp: Path) -> MasterRun:
+    from mwip_cosim.interop.ssp import simulate_ssp_fmpy
 
-    export_ssp(fmus, ssp, controller, stop_time=stop_time, step=step)
     t0 = time.perf_counter()
     result = simulate_ssp_fmpy(ssp)
     wall = time.perf_counter() - t0
     return MasterRun("fmpy-ssp", "Jacobi", result["time"], {n: result[n] for n in SIGNALS}, wall)
 
 
-def _libcosim(fmus: str | Path, controller: str, stop_time: float, step: float) -> MasterRun:
-    from mwip_cosim.interop.libcosim import simulate_libcosim
+def _ssp_named(ssp: Path) -> MasterRun:
+    from mwip_cosim.interop.ssp import simulate_ssp_named
 
     t0 = time.perf_counter()
-    result = simulate_libcosim(closed_loop_fmus(fmus, controller), CLOSED_LOOP, stop_time, step)
+    result = simulate_ssp_named(ssp)
+    wall = time.perf_counter() - t0
+    if not result.completed:
+        raise CosimError(f"ssp-named-set: {result.message}")
+    return MasterRun("ssp-named-set", "Gauss-Seidel", result["time"][1:], {n: result[n][1:] for n in SIGNALS}, wall)
+
+
+def _libcosim(ssp: Path) -> MasterRun:
+    from mwip_cosim.interop.libcosim import simulate_libcosim_ssp
+
+    t0 = time.perf_counter()
+    result = simulate_libcosim_ssp(ssp)
     wall = time.perf_counter() - t0
     return MasterRun("libcosim", "Jacobi", result["time"][1:], {n: result[n][1:] for n in SIGNALS}, wall)
 
@@ -314,12 +337,19 @@ def crosscheck(
         runs.append(jacobi)
     with tempfile.TemporaryDirectory() as tmp:
         ssp = Path(out) / "closed_loop.ssp" if out is not None else Path(tmp) / "closed_loop.ssp"
+        if {"fmpy-ssp", "libcosim", "ssp-named-set"} & set(masters):
+            from mwip_cosim.interop.ssp import export_ssp
+
+            export_ssp(fmus, ssp, controller, stop_time=stop_time, step=step)
         if "fmpy-ssp" in masters:
             say(f"crosscheck: fmpy.ssp.simulate_ssp on {ssp.name}")
-            runs.append(_fmpy_ssp(fmus, controller, stop_time, step, ssp))
-    if "libcosim" in masters:
-        say("crosscheck: libcosim (libcosimpy)")
-        runs.append(_libcosim(fmus, controller, stop_time, step))
+            runs.append(_fmpy_ssp(ssp))
+        if "libcosim" in masters:
+            say(f"crosscheck: libcosim (libcosimpy) on {ssp.name}")
+            runs.append(_libcosim(ssp))
+        if "ssp-named-set" in masters:
+            say(f"crosscheck: {ssp.name} in our master, one named parameter set applied")
+            runs.append(_ssp_named(ssp))
     for behaviour in ("real-only", "zeroed-inputs", "zeroed-inputs-jacobi"):
         if behaviour in masters:
             say(f"crosscheck: {behaviour} (a master of our own, mwip_cosim.interop.peers)")

@@ -123,6 +123,43 @@ def simulate_libcosim(
         return _run(execution, VarType, Observer, n_steps, step_ns, stop_time)
 
 
+def simulate_libcosim_ssp(ssp: str | Path, stop_time: float | None = None) -> dict[str, object]:
+    """Run an SSP package of :func:`~.ssp.export_ssp` in libcosim, as ``CosimExecution.from_ssp_file`` loads it.
+
+    libcosim applies the parameter values of each component's binding (:mod:`~.ssp` writes them there
+    too, because libcosim 0.11 skips the system's), and the step and thread count of the package's OSP
+    annotation.
+
+    Parameters
+    ----------
+    ssp : str or pathlib.Path
+        The package.
+    stop_time : float, optional
+        End time [s]; default the SSD's.
+
+    Returns
+    -------
+    dict
+        As :func:`simulate_libcosim`.
+
+    Raises
+    ------
+    CosimError
+        On a missing package or a failed step.
+    """
+    from mwip_cosim.interop.ssp import ssp_experiment
+
+    VarType, Execution, LogLevel, log_output_level, Observer, _ = _libcosimpy()
+    log_output_level(LogLevel.WARNING)
+    if not Path(ssp).is_file():
+        raise CosimError(f"{ssp} not found")
+    _, default_stop, step = ssp_experiment(ssp)
+    stop_time = default_stop if stop_time is None else stop_time
+    step_ns = round(step * NANOSECONDS)
+    execution = Execution.from_ssp_file(str(ssp))
+    return _run(execution, VarType, Observer, round(stop_time * NANOSECONDS / step_ns), step_ns, stop_time)
+
+
 def _execution(
     Execution, tmp: Path, fmus, connections, parameters, stop_time: float, step_size: float, threads: bool = False
 ):

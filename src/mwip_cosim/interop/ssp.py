@@ -2,17 +2,25 @@
 
 :func:`export_ssp` writes ``FILE.ssp``: the two FMUs under ``resources/``, a
 ``SystemStructure.ssd`` with the components, their typed connectors (with
-units), the connections of :data:`mwip_cosim.scenario.CLOSED_LOOP`, one parameter
-binding per component (``resources/<component>.ssv``), the default experiment
-and the communication step. The writer knows no component by name: the system
-is the data of :mod:`mwip_cosim.scenario`.
+units), the connections of :data:`mwip_cosim.scenario.CLOSED_LOOP`, the
+parameter values, the default experiment and the communication step. The
+writer knows no component by name: the system is the data of
+:mod:`mwip_cosim.scenario`.
 
-The bindings state every parameter's value explicitly, and bind the
-controller's *input start values* to the plant's initial state
-(:data:`mwip_cosim.scenario.INPUT_STARTS`). That is what
-lets a master that passes nothing in Initialization Mode start the loop
-right: the controller fixes its initial values (the cubic (33), ``z(0)``)
-from its inputs at ``fmi2ExitInitializationMode``.
+The parameter values are **one parameter set for the whole system**,
+:data:`PARAMETER_FILE`, named :data:`PARAMETER_SET`, with the components'
+hierarchical names (``plant.theta_b0``, ``controller.phi``) and bound at the
+system level: the form SSP 1.0 gives for parametrizing a system, so that one
+selection applies every value. It states every parameter's value explicitly
+and binds the controller's *input start values* to the plant's initial state
+(:data:`mwip_cosim.scenario.INPUT_STARTS`), which lets a master that passes
+nothing in Initialization Mode start the loop right.
+
+libcosim 0.11 reads parameter bindings on components only (its SSP parser
+skips the system's). Each component therefore also carries the same values
+inline, with its own variable names, in a set of the same name: one selection
+by name applies all of them there too. Where an importer applies both levels,
+the values are the same and SSP 1.0 gives the system's precedence.
 
 :func:`simulate_ssp_fmpy` runs the package in :func:`fmpy.ssp.simulate_ssp`,
 which differs from our master in three documented ways:
@@ -24,7 +32,8 @@ which differs from our master in three documented ways:
   connectors start at 0.0), so the controller's first sample is a zero
   state; its initial values are already fixed by then;
 - it applies no parameter binding of the SSD unless given as
-  ``parameter_set``, and labels each row with the time at the *start* of the
+  ``parameter_set`` (:func:`ssp_parameter_set` reads :data:`PARAMETER_FILE`
+  as ``fmpy.ssp.ssd.read_ssv`` does), and labels each row with the time at the *start* of the
   step whose end values it holds. :func:`simulate_ssp_fmpy` passes the
   package's bindings and relabels the rows with the end of the step.
 """
@@ -60,6 +69,10 @@ SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+#: The package's one parameter file, bound at the system level (names ``component.variable``).
+PARAMETER_FILE = "resources/parameters.ssv"
+#: The name of the package's parameter set: the system-level one and each component's inline copy.
+PARAMETER_SET = SYSTEM_NAME
 for _prefix, _uri in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("osp", OSP_NS)):
     ET.register_namespace(_prefix, _uri)
 
@@ -151,8 +164,11 @@ def _typed(value: object, kind: str, name: str) -> object:
     return str(value)
 
 
-def _ssv(component: str, values: Mapping[str, tuple[object, str | None, str]], units: Mapping) -> bytes:
-    root = ET.Element(_q(SSV_NS, "ParameterSet"), {"version": "1.0", "name": component})
+def _parameter_set(
+    name: str, values: Mapping[str, tuple[object, str | None, str]], units: Mapping, ns: str = SSV_NS
+) -> ET.Element:
+    """An ``ssv:ParameterSet`` of ``{variable: (value, unit, type)}``, with the ``<Units>`` it uses."""
+    root = ET.Element(_q(SSV_NS, "ParameterSet"), {"version": "1.0", "name": name})
     params = ET.SubElement(root, _q(SSV_NS, "Parameters"))
     used = set()
     for var, (value, unit, kind) in values.items():
@@ -171,8 +187,7 @@ def _ssv(component: str, values: Mapping[str, tuple[object, str | None, str]], u
             ET.SubElement(p, _q(SSV_NS, "String"), {"value": str(value)})
     if used:
         root.append(_units_element(SSV_NS, {u: units[u] for u in used}))
-    ET.indent(root)
-    return ET.tostring(root, encoding="utf-8", xml_declaration=True)
+    return root
 
 
 def build_ssd(
@@ -184,6 +199,7 @@ def build_ssd(
     worker_threads: int | None = 0,
     name: str = SYSTEM_NAME,
     description: str = SYSTEM_DESCRIPTION,
+    parameter_set: str = PARAMETER_SET,
 ) -> tuple[bytes, dict[str, bytes]]:
     """The ``SystemStructure.ssd`` text and the ``.ssv`` files it references.
 
@@ -205,22 +221,30 @@ def build_ssd(
         The system's name in the SSD.
     description : str, optional
         The system's description in the SSD.
+    parameter_set : str, optional
+        The name of the parameter set (system level and each component's copy).
 
     Returns
     -------
     tuple
-        ``(ssd_bytes, {"resources/<component>.ssv": ssv_bytes})``.
+        ``(ssd_bytes, {PARAMETER_FILE: ssv_bytes})``: the SSD, and the system's parameter set
+        (:data:`PARAMETER_SET`, names ``component.variable``) that it binds at the system level. Each
+        component also carries its values inline in a set of the same name, for importers that read
+        component bindings only (libcosim).
     """
     from fmpy import read_model_description
 
     root = ET.Element(_q(SSD_NS, "SystemStructureDescription"), {"version": "1.0", "name": name})
     system = ET.SubElement(root, _q(SSD_NS, "System"), {"name": name, "description": description})
+    system_bindings = ET.SubElement(system, _q(SSD_NS, "ParameterBindings"))  # before Elements (TElement)
+    ET.SubElement(system_bindings, _q(SSD_NS, "ParameterBinding"), {"source": PARAMETER_FILE})
     elements = ET.SubElement(system, _q(SSD_NS, "Elements"))
+    descriptions = {name: read_model_description(str(path)) for name, path in fmus.items()}
     units: dict[str, dict[str, int]] = {}
-    ssv_files = {}
-    for component_name, path in fmus.items():
-        md = read_model_description(str(path))
+    for md in descriptions.values():
         units.update(_fmu_units(md))
+    for component_name, path in fmus.items():
+        md = descriptions[component_name]
         component = ET.SubElement(
             elements,
             _q(SSD_NS, "Component"),
@@ -239,10 +263,11 @@ def build_ssd(
             if v.description:
                 c.set("description", v.description)
             ET.SubElement(c, _q(SSC_NS, v.type), {"unit": v.unit} if v.type == "Real" and v.unit else {})
-        ssv_name = f"resources/{component_name}.ssv"
+        # The same values inline, bare names: libcosim 0.11 applies component bindings only.
         bindings = ET.SubElement(component, _q(SSD_NS, "ParameterBindings"))
-        ET.SubElement(bindings, _q(SSD_NS, "ParameterBinding"), {"source": ssv_name})
-        ssv_files[ssv_name] = values[component_name]
+        binding = ET.SubElement(bindings, _q(SSD_NS, "ParameterBinding"))
+        inline = ET.SubElement(binding, _q(SSD_NS, "ParameterValues"))
+        inline.append(_parameter_set(parameter_set, values[component_name], units))
     links = ET.SubElement(system, _q(SSD_NS, "Connections"))
     for conn in connections:
         src, src_var = Connection.split(conn.source)
@@ -268,7 +293,10 @@ def build_ssd(
     ET.SubElement(algorithm, _q(OSP_NS, "FixedStepAlgorithm"), fixed_step)
     ET.indent(root)
     ssd = ET.tostring(root, encoding="utf-8", xml_declaration=True)
-    return ssd, {ssv: _ssv(ssv.split("/")[-1][:-4], vals, units) for ssv, vals in ssv_files.items()}
+    hierarchical = {f"{c}.{var}": value for c in fmus for var, value in values[c].items()}
+    ssv = _parameter_set(parameter_set, hierarchical, units)
+    ET.indent(ssv)
+    return ssd, {PARAMETER_FILE: ET.tostring(ssv, encoding="utf-8", xml_declaration=True)}
 
 
 def export_ssp(
@@ -332,11 +360,12 @@ def export_ssp(
 
 
 def ssp_parameter_set(ssp: str | Path) -> ParameterSet:
-    """The package's parameter bindings as one :class:`fmpy.ssp.ssd.ParameterSet` for ``simulate_ssp``.
+    """The package's parameter set (:data:`PARAMETER_FILE`) for ``simulate_ssp``, its values typed.
 
-    fmpy reads the bindings but does not apply them; ``simulate_ssp`` applies
-    only a ``parameter_set`` it is given, with names ``component.variable``
-    and Python values (its Boolean conversion of SSV text is wrong).
+    ``simulate_ssp(ssp, parameter_set=read_ssv(ssp, resource=PARAMETER_FILE))`` is the user's call and
+    runs the same: fmpy applies a name ``component.variable`` to that component, and converts Real
+    text with ``float``. The values are typed here because fmpy's Boolean conversion of SSV text is
+    wrong (the package holds no Boolean).
 
     Parameters
     ----------
@@ -346,20 +375,103 @@ def ssp_parameter_set(ssp: str | Path) -> ParameterSet:
     Returns
     -------
     fmpy.ssp.ssd.ParameterSet
-        Every bound value, typed.
+        Every value of the system's parameter set, typed.
     """
-    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
+    from fmpy.ssp.ssd import read_ssv
 
-    ssd = read_ssd(str(ssp))
-    merged = ParameterSet(name="bindings")
-    for component in ssd.system.elements:
-        for binding in component.parameterBindings:
+    parameters = read_ssv(str(ssp), resource=PARAMETER_FILE)
+    for p in parameters.parameters:
+        p.value = _typed(p.value, p.type, p.name)
+    return parameters
+
+
+def ssp_named_parameters(ssp: str | Path, name: str = PARAMETER_SET) -> dict[str, object]:
+    """The values of the first parameter set called ``name`` in the package, as ``{"plant.mb": 100.0}``.
+
+    What an engine that applies exactly one named parameter set does: it looks for the set on the
+    system first, then on each component in order, and applies that one set only (a component's bare
+    names take the component's prefix).
+
+    Parameters
+    ----------
+    ssp : str or pathlib.Path
+        The package.
+    name : str, optional
+        The set's name.
+
+    Returns
+    -------
+    dict of str to object
+        Hierarchical name to typed value.
+
+    Raises
+    ------
+    CosimError
+        If no set of that name is bound anywhere in the SSD.
+    """
+    from fmpy.ssp.ssd import read_ssd
+
+    system = read_ssd(str(ssp)).system
+    owners = [(system, ""), *((c, f"{c.name}.") for c in system.elements)]
+    found = []
+    for owner, prefix in owners:
+        for binding in owner.parameterBindings:
             for values in binding.parameterValues:
-                for p in values.parameters:
-                    name = f"{component.name}.{p.name}"
-                    value = _typed(p.value, p.type, name)
-                    merged.parameters.append(Parameter(name=name, type=p.type, value=value, unit=p.unit))
-    return merged
+                found.append(values.name)
+                if values.name == name:
+                    return {f"{prefix}{p.name}": _typed(p.value, p.type, p.name) for p in values.parameters}
+    raise CosimError(f"{Path(ssp).name} binds no parameter set named {name!r} (it binds: {', '.join(found) or 'none'})")
+
+
+def simulate_ssp_named(
+    ssp: str | Path, name: str = PARAMETER_SET, stop_time: float | None = None, step: float | None = None
+):
+    """Run the package in our master, applying exactly one named parameter set, as some SSP engines do.
+
+    The components, connections, default experiment and step come from the SSD; the FMUs from its
+    resources; the parameters from :func:`ssp_named_parameters` and nothing else.
+
+    Parameters
+    ----------
+    ssp : str or pathlib.Path
+        The package.
+    name : str, optional
+        The parameter set to apply.
+    stop_time : float, optional
+        End time [s]; default the SSD's.
+    step : float, optional
+        Communication step [s]; default the SSD's.
+
+    Returns
+    -------
+    mwip_cosim.master.CosimResult
+        Our master's (Gauss-Seidel) run.
+    """
+    import tempfile
+
+    from fmpy.ssp.ssd import read_ssd
+
+    from mwip_cosim.master import simulate
+
+    parameters = ssp_named_parameters(ssp, name)
+    start, default_stop, default_step = ssp_experiment(ssp)
+    system = read_ssd(str(ssp)).system
+    connections = [
+        Connection(f"{c.startElement}.{c.startConnector}", f"{c.endElement}.{c.endConnector}")
+        for c in system.connections
+    ]
+    with tempfile.TemporaryDirectory(prefix="mwip_ssp_") as tmp:
+        with zipfile.ZipFile(ssp) as zf:
+            zf.extractall(tmp)
+        fmus = {c.name: Path(tmp) / c.source for c in system.elements}
+        return simulate(
+            fmus,
+            connections,
+            stop_time=default_stop if stop_time is None else stop_time,
+            step_size=default_step if step is None else step,
+            start_time=start,
+            parameters=parameters,
+        )
 
 
 def ssp_experiment(ssp: str | Path) -> tuple[float, float, float]:

@@ -68,7 +68,9 @@ def write_crosscheck(report: CrosscheckReport, out: str | Path) -> None:
     text = [
         f"# Cross-check of the closed loop: {report.controller}, 0–{report.stop_time:g} s, h = {report.step:g} s",
         "",
-        "The same FMU files in every master; fmpy's runs the SSP package `closed_loop.ssp` written beside this file. "
+        "The same FMU files in every master; fmpy's, libcosim's and `ssp-named-set` run the SSP package "
+        "`closed_loop.ssp` written beside this file, as their users load it (`ssp-named-set`: our master with "
+        "exactly one parameter set applied, selected by its name). "
         "`real-only`, `zeroed-inputs` and `zeroed-inputs-jacobi` are masters of our own (`mwip_cosim.interop.peers`) "
         "that do as some tools do: read every output with fmi2GetReal; write 0 to every input before "
         "initialization and pass the plant's outputs only from the first step on.",
