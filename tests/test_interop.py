@@ -202,6 +202,7 @@ def test_every_master_agrees_within_the_stated_tolerances(report):
         "fmpy-ssp",
         "libcosim",
         "ssp-named-set",
+        "container",
         "real-only",
         "zeroed-inputs",
         "zeroed-inputs-jacobi",
@@ -210,7 +211,7 @@ def test_every_master_agrees_within_the_stated_tolerances(report):
     assert 5e-4 < ours < 7e-4  # the paper's loop, h = 1 ms
     assert runs["real-only"].checks["theta_b_all"] == 0.0  # every output read with fmi2GetReal: ours, exactly
     assert runs["ssp-named-set"].checks["theta_b_all"] == 0.0  # the package, one named set: ours, exactly
-    for name in ("fmpy-ssp", "libcosim", "real-only", "zeroed-inputs"):
+    for name in ("fmpy-ssp", "libcosim", "container", "real-only", "zeroed-inputs"):
         assert abs(runs[name].late / ours - 1) <= TOLERANCES["late_rel"]
         assert runs[name].checks["theta_b_late"] <= TOLERANCES["theta_b_late"]
     # Reported, not judged: it fails the tolerances, as the docs say it must.

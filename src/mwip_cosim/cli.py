@@ -384,6 +384,36 @@ def cmd_export_ssp(fmus: str, out: str, controller: str, set: list[str], stop_ti
     return 0
 
 
+def cmd_export_fmu(fmus: str, out: str, controller: str, set: list[str], step: float, fmi: int) -> int:  # noqa: A002
+    """``mwip-cosim export-fmu``: the closed loop as one FMU (see :func:`mwip_cosim.interop.container.export_fmu`).
+
+    Parameters
+    ----------
+    fmus : str
+        FMU directory.
+    out : str
+        The ``.fmu`` file; its stem is the model identifier.
+    controller : str
+        Controller name.
+    set : list of str
+        ``component.variable=value`` start values.
+    step : float
+        The container's communication step [s].
+    fmi : int
+        FMI version of the container, 2 or 3.
+
+    Returns
+    -------
+    int
+        Exit code.
+    """
+    from mwip_cosim.interop.container import export_fmu
+
+    path = export_fmu(fmus, out, controller, _parse_set(set), step=step, fmi=fmi)
+    print(f"wrote {path}: FMI {fmi}.0 co-simulation, plant + {controller} inside, h = {step:g} s")
+    return 0
+
+
 def cmd_crosscheck(
     fmus: str, controller: str, stop_time: float, step: float, out: str, masters: list[str] | None, quiet: bool
 ) -> int:
@@ -624,8 +654,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(execute=cmd_export_ssp)
 
     p = sub.add_parser(
+        "export-fmu",
+        help="write the closed loop as one co-simulation FMU (fmu-manipulation-toolbox's container, FMI 2.0 or 3.0)",
+    )
+    p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
+    p.add_argument(
+        "--out", default="MwipClosedLoop.fmu", metavar="NAME.fmu", help="the FMU to write (default %(default)s)"
+    )
+    p.add_argument("--controller", default="tsmc-ndo", choices=sorted(CONTROLLERS), help="controller FMU")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="COMPONENT.VAR=VALUE",
+        help="start value of plant.* or controller.*, e.g. plant.mb=300 (the container's parameter of that name)",
+    )
+    p.add_argument(
+        "--step", type=float, default=PAPER_STEP, help="internal communication step [s] (default %(default)g)"
+    )
+    p.add_argument("--fmi", type=int, default=2, choices=[2, 3], help="FMI version of the container (default 2)")
+    p.set_defaults(execute=cmd_export_fmu)
+
+    p = sub.add_parser(
         "crosscheck",
-        help="run the closed loop in our master, fmpy's SSP master, libcosim and masters that initialize as other tools do",
+        help="the closed loop in our master, fmpy's SSP master, libcosim and masters that initialize as other tools do",
     )
     p.add_argument("--fmus", default="build/fmus", help="FMU directory (default build/fmus)")
     p.add_argument("--controller", default="tsmc-ndo", choices=sorted(CONTROLLERS), help="controller FMU")

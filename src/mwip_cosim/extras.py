@@ -16,6 +16,8 @@ from mwip_cosim.master import CosimError
 #: What each extra brings that a command imports (top-level module names).
 SWEEP = ("pandas", "pyarrow", "distributed")
 LIBCOSIM = ("libcosimpy",)
+#: Modules of the [interop] extra that ``mwip-cosim export-fmu`` needs.
+CONTAINER = ("fmu_manipulation_toolbox",)
 
 
 class MissingExtraError(CosimError):

@@ -12,6 +12,9 @@
  *   fmi_host threads PLANT CONTROLLER STOP STEP
  *       Two such loops at once, in two threads, each with its own instances. Both commands then
  *       print whether the process's SIGINT action is still the default one (sigint_action=).
+ *   fmi_host run FMU STOP STEP OUTPUT [var=value ...]
+ *       One FMU on its own (a closed loop inside one FMU): the values set before initialization,
+ *       then steps of STEP to STOP. Prints late_max_abs (max |OUTPUT| over t >= 5 s), end= and failed=.
  *   fmi_host init FMU LOGGING [var=value ...]
  *       Instantiate (loggingOn = LOGGING), set the values in initialization mode, exit it, one step.
  *   fmi_host step FMU N
@@ -308,7 +311,7 @@ static fmi2Component started(const Fmu* fmu, const char* name, int logging) {
 int main(int argc, char** argv) {
     setvbuf(stdout, NULL, _IOLBF, 0);
     if (argc < 3) {
-        fprintf(stderr, "usage: fmi_host loop|threads|race|init|step|cycles|reload|calls ... (see fmi_host.c)\n");
+        fprintf(stderr, "usage: fmi_host loop|threads|race|run|init|step|cycles|reload|calls ... (see fmi_host.c)\n");
         return 1;
     }
     const char* mode = argv[1];
@@ -358,6 +361,26 @@ int main(int argc, char** argv) {
         printf("fmi2DoStep returned %d\n", (int)fmu.do_step(c, 0.0, 1e-3, fmi2True));
         fmu.free_instance(c);
         printf("freed\n");
+        return 0;
+    }
+    if (strcmp(mode, "run") == 0 && argc >= 6) {
+        fmu_open(&fmu, argv[2]);
+        double stop = atof(argv[3]), step = atof(argv[4]), y = 0.0, late = 0.0;
+        fmi2ValueReference out = vr_of(&fmu, argv[5]);
+        long n = lround(stop / step);
+        fmi2Component c = instantiate(&fmu, "instance", 0);
+        int bad = check(fmu.setup(c, fmi2False, 0.0, 0.0, fmi2True, n * step), "fmi2SetupExperiment");
+        for (int i = 6; i < argc; i++) set_value(&fmu, c, argv[i]);
+        bad |= check(fmu.enter(c), "fmi2EnterInitializationMode");
+        bad |= check(fmu.exit_init(c), "fmi2ExitInitializationMode");
+        for (long k = 0; k < n && !bad; k++) {
+            bad |= check(fmu.do_step(c, k * step, step, fmi2True), "fmi2DoStep");
+            bad |= check(fmu.get_real(c, &out, 1, &y), "fmi2GetReal");
+            if ((k + 1) * step >= 5.0 && fabs(y) > late) late = fabs(y);
+        }
+        fmu.terminate(c);
+        fmu.free_instance(c);
+        printf("late_max_abs=%.17g end=%.17g failed=%d\n", late, y, bad);
         return 0;
     }
     if (strcmp(mode, "step") == 0 && argc >= 4) {

@@ -18,7 +18,9 @@ fmpy SSP      Jacobi        the same, and every input is 0.0 at the first step
 
 ``ssp-named-set`` runs the same package in our master with exactly one
 parameter set applied, selected by name (:func:`~.ssp.simulate_ssp_named`), as
-some SSP engines do: it must give our run bit for bit.
+some SSP engines do: it must give our run bit for bit. ``container`` is the
+closed loop as one FMU (:func:`~.container.export_fmu`, fmu-manipulation-
+toolbox's container, which steps the plant first) in fmpy's ``simulate_fmu``.
 
 A Jacobi step delays ``u`` by one communication step. That is a first-order
 effect in ``h``: it moves the transient by up to about 2e-4 rad and the late
@@ -50,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mwip_cosim.extras import LIBCOSIM, require_extra
+from mwip_cosim.extras import CONTAINER, LIBCOSIM, require_extra
 from mwip_cosim.master import CosimError
 from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME, STATES, simulate_closed_loop
 from mwip_cosim.scenario.metrics import late_max_abs
@@ -62,6 +64,7 @@ MASTERS = (
     "fmpy-ssp",
     "libcosim",
     "ssp-named-set",
+    "container",
     "real-only",
     "zeroed-inputs",
     "zeroed-inputs-jacobi",
@@ -226,6 +229,21 @@ def _ssp_named(ssp: Path) -> MasterRun:
     return MasterRun("ssp-named-set", "Gauss-Seidel", result["time"][1:], {n: result[n][1:] for n in SIGNALS}, wall)
 
 
+def _container(fmus: str | Path, controller: str, stop_time: float, step: float, out: Path) -> MasterRun:
+    from fmpy import simulate_fmu
+
+    from mwip_cosim.interop.container import CONTAINER_FMU, export_fmu
+
+    path = export_fmu(fmus, out / CONTAINER_FMU, controller, step=step, stop_time=stop_time)
+    t0 = time.perf_counter()
+    r = simulate_fmu(str(path), stop_time=stop_time, step_size=step, output_interval=step, output=list(SIGNALS))
+    wall = time.perf_counter() - t0
+    n = round(stop_time / step)
+    return MasterRun(
+        "container", "sequential, plant first", r["time"][1 : n + 1], {k: r[k][1 : n + 1] for k in SIGNALS}, wall
+    )
+
+
 def _libcosim(ssp: Path) -> MasterRun:
     from mwip_cosim.interop.libcosim import simulate_libcosim_ssp
 
@@ -326,6 +344,10 @@ def crosscheck(
         raise CosimError(f"unknown master(s) {', '.join(sorted(unknown))}; choose from {', '.join(MASTERS)}")
     if "libcosim" in masters:  # before the runs of the other masters, not after them
         require_extra(LIBCOSIM, "interop", "the libcosim run of mwip-cosim crosscheck (--master fmpy-ssp runs without)")
+    if "container" in masters:
+        require_extra(
+            CONTAINER, "interop", "the container run of mwip-cosim crosscheck (--master fmpy-ssp runs without)"
+        )
     say = progress or (lambda line: None)
     say(f"crosscheck: mwip-cosim (Gauss-Seidel), {controller}, {stop_time:g} s at h = {step:g} s")
     ours = _ours(fmus, controller, stop_time, step, "gauss-seidel")
@@ -350,6 +372,9 @@ def crosscheck(
         if "ssp-named-set" in masters:
             say(f"crosscheck: {ssp.name} in our master, one named parameter set applied")
             runs.append(_ssp_named(ssp))
+        if "container" in masters:
+            say("crosscheck: the closed loop as one FMU (mwip-cosim export-fmu) in fmpy's simulate_fmu")
+            runs.append(_container(fmus, controller, stop_time, step, ssp.parent))
     for behaviour in ("real-only", "zeroed-inputs", "zeroed-inputs-jacobi"):
         if behaviour in masters:
             say(f"crosscheck: {behaviour} (a master of our own, mwip_cosim.interop.peers)")

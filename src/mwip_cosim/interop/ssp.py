@@ -50,7 +50,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from mwip_cosim.files import atomic_write
-from mwip_cosim.master import Connection, CosimError, parse_bool
+from mwip_cosim.master import Connection, CosimError, CosimResult, parse_bool
 from mwip_cosim.scenario import (
     CLOSED_LOOP,
     INPUT_STARTS,
@@ -425,7 +425,7 @@ def ssp_named_parameters(ssp: str | Path, name: str = PARAMETER_SET) -> dict[str
 
 def simulate_ssp_named(
     ssp: str | Path, name: str = PARAMETER_SET, stop_time: float | None = None, step: float | None = None
-):
+) -> CosimResult:
     """Run the package in our master, applying exactly one named parameter set, as some SSP engines do.
 
     The components, connections, default experiment and step come from the SSD; the FMUs from its

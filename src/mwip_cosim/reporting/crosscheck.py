@@ -70,7 +70,8 @@ def write_crosscheck(report: CrosscheckReport, out: str | Path) -> None:
         "",
         "The same FMU files in every master; fmpy's, libcosim's and `ssp-named-set` run the SSP package "
         "`closed_loop.ssp` written beside this file, as their users load it (`ssp-named-set`: our master with "
-        "exactly one parameter set applied, selected by its name). "
+        "exactly one parameter set applied, selected by its name); `container` runs `MwipClosedLoop.fmu` "
+        "(the loop as one FMU, `mwip-cosim export-fmu`, written beside this file) in fmpy's `simulate_fmu`. "
         "`real-only`, `zeroed-inputs` and `zeroed-inputs-jacobi` are masters of our own (`mwip_cosim.interop.peers`) "
         "that do as some tools do: read every output with fmi2GetReal; write 0 to every input before "
         "initialization and pass the plant's outputs only from the first step on.",
