@@ -161,3 +161,34 @@ def test_build_without_a_c_compiler_stops_with_one_line(tmp_path):
         "install one, e.g. apt-get install gcc, or set CC"
     ]
     assert not list((tmp_path / "fmus").glob("*.fmu"))
+
+
+def test_export_fmu_writes_the_closed_loop_as_one_fmu(fmus, tmp_path):
+    pytest.importorskip("fmu_manipulation_toolbox", reason="the [interop] extra is not installed")
+    from fmpy import read_model_description
+
+    out = tmp_path / "MwipClosedLoop.fmu"
+    p = run("export-fmu", "--fmus", str(fmus), "--out", str(out), "--fmi", "3", "--set", "plant.mb=300")
+    assert p.returncode == 0, p.stderr
+    assert "wrote" in p.stdout and "FMI 3.0" in p.stdout
+    md = read_model_description(str(out))
+    assert md.fmiVersion == "3.0" and "plant.theta_b" in {v.name for v in md.modelVariables}
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "text"),
+    [
+        (("--set", "plant.mb=-3"), 1, "plant: parameter mb = -3.0 is out of range"),
+        (("--set", "plant.nope=1"), 1, "has no variable 'nope'"),
+        (("--out", "my-loop.fmu"), 1, "must be IDENTIFIER.fmu"),
+        (("--fmi", "1"), 2, "invalid choice"),
+        (("--step", "0"), 1, "need a positive finite step"),
+    ],
+)
+def test_export_fmu_errors_are_one_line(fmus, tmp_path, args, code, text):
+    pytest.importorskip("fmu_manipulation_toolbox", reason="the [interop] extra is not installed")
+    p = run("export-fmu", "--fmus", str(fmus), "--out", str(tmp_path / "Loop.fmu"), *args, cwd=tmp_path)
+    assert p.returncode == code and text in p.stderr, p.stderr
+    if code == 1:
+        assert len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert not list(tmp_path.glob("*.fmu"))
