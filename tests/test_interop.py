@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from variants import VARIANT
 
 from mwip_cosim.interop.crosscheck import TOLERANCES, compare, crosscheck
 from mwip_cosim.interop.ssp import (
@@ -125,10 +126,6 @@ def test_missing_fmus_are_refused(tmp_path):
         export_ssp(tmp_path, tmp_path / "x.ssp")
 
 
-#: A variant whose every value must reach its FMU: the start (plant), the layer (controller).
-VARIANT = {"plant.theta_b0": -0.1, "controller.phi": 0.1}
-
-
 @pytest.fixture(scope="module")
 def variant(fmus, tmp_path_factory):
     """The package with ``--set`` values, and our master's run of the same values (the reference)."""
@@ -144,6 +141,17 @@ def _late(time, theta_b) -> float:
     return late_max_abs(np.asarray(time), np.asarray(theta_b))
 
 
+def assert_the_variant_ran(time, v, theta_b, ours) -> None:
+    """The controller's values took effect (v is ours, a function of x(0) and Tf only, and 0 after Tf) and
+    the late error is within 10 % of our master's on the same variant."""
+    time, v = np.asarray(time), np.asarray(v)
+    reference = np.interp(time, ours["time"], ours["controller.v"])
+    assert np.max(np.abs(v - reference)) <= 1e-9
+    tf = VARIANT["controller.Tf"]
+    assert np.all(v[time > tf + 1e-9] == 0.0) and np.any(v[time < tf] != 0.0)
+    assert abs(_late(time, theta_b) / _late(ours["time"], ours["plant.theta_b"]) - 1) <= 0.10
+
+
 def test_the_set_values_take_effect_in_fmpy_with_the_packages_parameter_file(variant):
     """The user's call: ``simulate_ssp(path, parameter_set=read_ssv(path, resource=...))``, nothing of ours."""
     from fmpy.ssp.simulation import simulate_ssp
@@ -154,19 +162,18 @@ def test_the_set_values_take_effect_in_fmpy_with_the_packages_parameter_file(var
         str(path), stop_time=30.0, step_size=1e-3, parameter_set=read_ssv(str(path), resource=PARAMETER_FILE)
     )
     assert r["plant.theta_b"][0] == pytest.approx(-0.1, abs=1e-4)  # the end of the first step from -0.1
-    late = _late(r["time"] + 1e-3, r["plant.theta_b"])
-    assert abs(late / _late(ours["time"], ours["plant.theta_b"]) - 1) <= 0.10
+    # fmpy labels a row with the start of the step whose end values it holds.
+    assert_the_variant_ran(r["time"] + 1e-3, r["controller.v"], r["plant.theta_b"], ours)
 
 
 def test_an_engine_applying_one_named_set_runs_the_variant_bit_for_bit(fmus, variant):
-    """Only the system's set applied (found first); without the controller's phi the run differs."""
+    """Only the system's set applied (found first): the variant's run, bit for bit."""
     path, ours = variant
     run = simulate_ssp_named(path)
     assert run.completed
-    for name in ("plant.theta_b", "controller.u"):
+    for name in ("plant.theta_b", "controller.u", "controller.v"):
         assert np.array_equal(run[name], ours[name]), name
-    plant_only = simulate_closed_loop(fmus, stop_time=5.0, parameters={"plant.theta_b0": -0.1})
-    assert not np.array_equal(plant_only["controller.u"], ours["controller.u"][: len(plant_only["time"])])
+    assert_the_variant_ran(run["time"], run["controller.v"], run["plant.theta_b"], ours)
     with pytest.raises(CosimError, match=f"no parameter set named 'plant'.*{PARAMETER_SET}"):
         simulate_ssp_named(path, "plant")
 
@@ -178,7 +185,7 @@ def test_libcosim_applies_the_set_values_of_the_package(variant):
     path, ours = variant
     r = simulate_libcosim_ssp(path)
     assert r["plant.theta_b"][0] == -0.1
-    assert abs(_late(r["time"], r["plant.theta_b"]) / _late(ours["time"], ours["plant.theta_b"]) - 1) <= 0.10
+    assert_the_variant_ran(r["time"], r["controller.v"], r["plant.theta_b"], ours)
 
 
 def test_plain_simulate_ssp_call_runs_the_paper_loop(ssp):

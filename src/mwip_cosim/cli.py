@@ -409,8 +409,15 @@ def cmd_export_fmu(fmus: str, out: str, controller: str, set: list[str], step: f
     """
     from mwip_cosim.interop.container import export_fmu
 
-    path = export_fmu(fmus, out, controller, _parse_set(set), step=step, fmi=fmi)
+    values = _parse_set(set)
+    path = export_fmu(fmus, out, controller, values, step=step, fmi=fmi)
     print(f"wrote {path}: FMI {fmi}.0 co-simulation, plant + {controller} inside, h = {step:g} s")
+    from fmpy import read_model_description
+
+    exposed = {v.name for v in read_model_description(str(path)).modelVariables}
+    built_in = [f"{k}={v}" for k, v in values.items() if k not in exposed]
+    if built_in:
+        print("built in, not parameters of the FMU: " + ", ".join(built_in))
     return 0
 
 
@@ -667,7 +674,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="COMPONENT.VAR=VALUE",
-        help="start value of plant.* or controller.*, e.g. plant.mb=300 (the container's parameter of that name)",
+        help="a value built into the FMU, e.g. plant.mb=300 (it is then no parameter of the FMU; the others are)",
     )
     p.add_argument(
         "--step", type=float, default=PAPER_STEP, help="internal communication step [s] (default %(default)g)"

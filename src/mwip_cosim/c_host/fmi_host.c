@@ -186,8 +186,8 @@ static int check(fmi2Status status, const char* what) {
     return status > fmi2Warning;
 }
 
-/* "var=value" into the instance, in initialization mode. */
-static void set_value(const Fmu* fmu, fmi2Component c, const char* assignment) {
+/* "var=value" into the instance; 1 if fmi2SetReal failed. */
+static int set_value(const Fmu* fmu, fmi2Component c, const char* assignment) {
     char name[256];
     const char* eq = strchr(assignment, '=');
     if (!eq || (size_t)(eq - assignment) >= sizeof name) {
@@ -198,7 +198,7 @@ static void set_value(const Fmu* fmu, fmi2Component c, const char* assignment) {
     name[eq - assignment] = '\0';
     fmi2ValueReference vr = vr_of(fmu, name);
     fmi2Real value = strtod(eq + 1, NULL);
-    check(fmu->set_real(c, &vr, 1, &value), "fmi2SetReal");
+    return check(fmu->set_real(c, &vr, 1, &value), "fmi2SetReal");
 }
 
 typedef struct {
@@ -233,8 +233,8 @@ static void* run_loop(void* arg) {
     bad |= check(ctrl.setup(c, fmi2False, 0.0, 0.0, fmi2True, n * L->step), "controller fmi2SetupExperiment");
     for (int i = 0; i < L->n_sets; i++) {
         const char* s = L->sets[i];
-        if (strncmp(s, "plant.", 6) == 0) set_value(&plant, p, s + 6);
-        else if (strncmp(s, "controller.", 11) == 0) set_value(&ctrl, c, s + 11);
+        if (strncmp(s, "plant.", 6) == 0) bad |= set_value(&plant, p, s + 6);
+        else if (strncmp(s, "controller.", 11) == 0) bad |= set_value(&ctrl, c, s + 11);
     }
     bad |= check(plant.enter(p), "plant fmi2EnterInitializationMode");
     bad |= check(ctrl.enter(c), "controller fmi2EnterInitializationMode");
@@ -370,7 +370,7 @@ int main(int argc, char** argv) {
         long n = lround(stop / step);
         fmi2Component c = instantiate(&fmu, "instance", 0);
         int bad = check(fmu.setup(c, fmi2False, 0.0, 0.0, fmi2True, n * step), "fmi2SetupExperiment");
-        for (int i = 6; i < argc; i++) set_value(&fmu, c, argv[i]);
+        for (int i = 6; i < argc; i++) bad |= set_value(&fmu, c, argv[i]);
         bad |= check(fmu.enter(c), "fmi2EnterInitializationMode");
         bad |= check(fmu.exit_init(c), "fmi2ExitInitializationMode");
         for (long k = 0; k < n && !bad; k++) {

@@ -144,11 +144,32 @@ def _parameter_values(
             values[target][target_var] = values[source][source_var]
     for component in values.values():
         for var, (value, unit, kind) in component.items():
-            component[var] = (_typed(value, kind, var), unit, kind)
+            component[var] = (typed_value(value, kind, var), unit, kind)
     return values
 
 
-def _typed(value: object, kind: str, name: str) -> object:
+def typed_value(value: object, kind: str, name: str) -> object:
+    """``value`` (SSV or modelDescription text, or a Python value) as the Python value of an FMI ``kind``.
+
+    Parameters
+    ----------
+    value : object
+        The value.
+    kind : str
+        ``Real``, ``Integer``, ``Boolean`` or ``String``.
+    name : str
+        The variable, for the message.
+
+    Returns
+    -------
+    object
+        A finite float, an int, a bool or a str.
+
+    Raises
+    ------
+    CosimError
+        If the value is not one of that type.
+    """
     try:
         if kind == "Real":
             number = float(value)
@@ -164,9 +185,7 @@ def _typed(value: object, kind: str, name: str) -> object:
     return str(value)
 
 
-def _parameter_set(
-    name: str, values: Mapping[str, tuple[object, str | None, str]], units: Mapping, ns: str = SSV_NS
-) -> ET.Element:
+def _parameter_set(name: str, values: Mapping[str, tuple[object, str | None, str]], units: Mapping) -> ET.Element:
     """An ``ssv:ParameterSet`` of ``{variable: (value, unit, type)}``, with the ``<Units>`` it uses."""
     root = ET.Element(_q(SSV_NS, "ParameterSet"), {"version": "1.0", "name": name})
     params = ET.SubElement(root, _q(SSV_NS, "Parameters"))
@@ -381,7 +400,7 @@ def ssp_parameter_set(ssp: str | Path) -> ParameterSet:
 
     parameters = read_ssv(str(ssp), resource=PARAMETER_FILE)
     for p in parameters.parameters:
-        p.value = _typed(p.value, p.type, p.name)
+        p.value = typed_value(p.value, p.type, p.name)
     return parameters
 
 
@@ -419,7 +438,7 @@ def ssp_named_parameters(ssp: str | Path, name: str = PARAMETER_SET) -> dict[str
             for values in binding.parameterValues:
                 found.append(values.name)
                 if values.name == name:
-                    return {f"{prefix}{p.name}": _typed(p.value, p.type, p.name) for p in values.parameters}
+                    return {f"{prefix}{p.name}": typed_value(p.value, p.type, p.name) for p in values.parameters}
     raise CosimError(f"{Path(ssp).name} binds no parameter set named {name!r} (it binds: {', '.join(found) or 'none'})")
 
 
