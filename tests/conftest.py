@@ -43,11 +43,14 @@ def verified_fmus(tmp_path_factory) -> Path:
     """``mwip-cosim build --verified`` once: the FMUs, their pages with the verdicts, and ``verification/``.
 
     The one ``ci``-profile verification of the suite: the tests that read it share the xdist group
-    ``verified``, so that it runs once (``--dist loadgroup``).
+    ``verified``, so that it runs once (``--dist loadgroup``). With ``MWIP_VERIFIED_FMUS`` set, the build
+    goes there and stays: CI publishes that report, the one this suite checked, instead of computing
+    another (``.ci/run``).
     """
     from mwip_cosim.cli import main
 
-    out = tmp_path_factory.mktemp("verified") / "fmus"
+    kept = os.environ.get("MWIP_VERIFIED_FMUS")
+    out = Path(kept) if kept else tmp_path_factory.mktemp("verified") / "fmus"
     assert main(["build", "--verified", "--out", str(out)]) == 0
     return out
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from verification.mutants import MUTANTS, MutantNotApplicableError, mutation_run, package_dir, prepare
+from verification.mutants import MUTANTS, MutantNotApplicableError, killed, mutation_run, package_dir, prepare
 from verification.mutants import _environment as mutant_environment
 from verification.runner import CLAIM_IDS
 
@@ -79,10 +79,20 @@ def test_a_mutant_changes_what_the_fmus_do(tmp_path):
 @pytest.mark.slow
 @pytest.mark.integration
 def test_every_claim_is_killed_by_some_mutant():
-    """The full mutation run (profile quick): no claim's check is blind to every planted defect."""
+    """The mutation run (profile quick, greedy: each mutant checks the claims no mutant has killed yet by a
+    changed verdict): no claim's check is blind to every planted defect."""
     assert os.cpu_count()  # two subprocesses at a time
-    result = mutation_run()
+    result = mutation_run(greedy=True)
     assert list(result["baseline"]) == list(CLAIM_IDS)
     assert not any(m["crashed"] for m in result["mutants"]), [m["error"] for m in result["mutants"]]
     assert result["claims_not_killed"] == sorted(UNKILLABLE, key=CLAIM_IDS.index), result
     assert not result["claims_killed_only_by_crash"], result
+
+
+def test_a_mutant_kills_only_among_the_claims_its_run_checked():
+    """A greedy run's verdicts hold the claims it was asked for: the others are not kills."""
+    baseline = {"A_positive": "holds", "observer_lmi": "holds", "balance_box": "holds"}
+    run = {"claims": ["balance_box"], "verdicts": {"balance_box": "fails"}, "crashed": False, "raised": []}
+    assert killed(baseline, run) == ["balance_box"]
+    assert killed(baseline, {**run, "crashed": True, "verdicts": {}}) == ["balance_box"]
+    assert killed(baseline, {**run, "claims": None, "verdicts": dict(baseline)}) == []

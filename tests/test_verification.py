@@ -33,6 +33,38 @@ def summary(verified_fmus):
 @pytest.mark.integration
 @pytest.mark.slow
 @pytest.mark.xdist_group("verified")
+def test_a_run_of_some_claims_gives_the_full_runs_verdicts(summary, verified_fmus, tmp_path):
+    """What the greedy mutation run relies on: a claim's verdict does not depend on the others checked."""
+    from verification import verify
+
+    _, full = summary
+    asked = ["A_positive", "assumption1_paper_scenario"]
+    some = verify(tmp_path, profile="ci", fmus_dir=verified_fmus, claims=asked)
+    from verification.runner import CLAIM_IDS
+
+    needed = {"A_positive", "observer_lmi", "observer_convergence", "assumption1_paper_scenario"}
+    assert [c["id"] for c in some["claims"]] == [c for c in CLAIM_IDS if c in needed]
+    verdicts = {c["id"]: (c["verdict"], c["examples"]) for c in full["claims"]}
+    for c in some["claims"]:
+        assert (c["verdict"], c["examples"]) == verdicts[c["id"]], c["id"]
+
+
+def test_needed_claims_adds_the_prerequisites():
+    from verification.runner import CLAIM_IDS, needed_claims
+
+    assert needed_claims(None) == set(CLAIM_IDS)
+    assert needed_claims(["assumption1_paper_scenario"]) == {
+        "assumption1_paper_scenario",
+        "observer_convergence",
+        "observer_lmi",
+    }
+    with pytest.raises(ValueError, match="no claim 'nope'"):
+        needed_claims(["nope"])
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+@pytest.mark.xdist_group("verified")
 def test_summary_has_every_claim_with_its_fields(summary):
     out, on_disk = summary
     assert on_disk["profile"] == "ci"

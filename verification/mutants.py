@@ -23,8 +23,9 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -226,7 +227,14 @@ def _environment(src: Path) -> dict[str, str]:
     return env
 
 
-def run_one(mutant: Mutant | None, profile: str, seed: int, workdir: Path, timeout: float = DEFAULT_TIMEOUT) -> dict:
+def run_one(
+    mutant: Mutant | None,
+    profile: str,
+    seed: int,
+    workdir: Path,
+    timeout: float = DEFAULT_TIMEOUT,
+    claims: Sequence[str] | None = None,
+) -> dict:
     """Run the whole verification on a (mutated) copy of the core, in a subprocess.
 
     Parameters
@@ -241,11 +249,14 @@ def run_one(mutant: Mutant | None, profile: str, seed: int, workdir: Path, timeo
         Empty directory for the copy, its FMUs (``fmus/``) and its report (``v/``).
     timeout : float, optional
         Wall-clock limit [s]; past it the run is killed and counts as a crash.
+    claims : sequence of str, optional
+        Check only these claims (``verify --claims``); default all.
 
     Returns
     -------
     dict
-        ``id`` (``"baseline"`` for None), ``verdicts`` (claim id to verdict; empty after a crash),
+        ``id`` (``"baseline"`` for None), ``claims`` (those asked for; None: all), ``verdicts`` (claim id to
+        verdict; empty after a crash),
         ``raised`` (the claims whose check raised, hence inconclusive), ``crashed`` (bool: the whole run
         failed), ``error`` (the tail of stderr, or why it crashed) and ``seconds``.
     """
@@ -270,6 +281,8 @@ def run_one(mutant: Mutant | None, profile: str, seed: int, workdir: Path, timeo
         # One check broken by the defect gives an inconclusive verdict instead of hiding all the others.
         "--keep-going",
     ]
+    if claims is not None:
+        command += ["--claims", ",".join(claims)]
     error = ""
     try:
         done = subprocess.run(
@@ -290,6 +303,7 @@ def run_one(mutant: Mutant | None, profile: str, seed: int, workdir: Path, timeo
             error = f"no readable summary.json: {exc}"
     return {
         "id": name,
+        "claims": list(claims) if claims is not None else None,
         "verdicts": verdicts,
         "raised": raised,
         "crashed": bool(error),
@@ -318,7 +332,7 @@ def claims_not_killed(baseline: dict[str, str], runs: Iterable[dict]) -> list[st
 
 
 def killed(baseline: dict[str, str], run: dict) -> list[str]:
-    """The claims a mutant kills: every claim after a crash, else those whose verdict differs.
+    """The claims a mutant kills among those its run checked: all after a crash, else those whose verdict differs.
 
     Parameters
     ----------
@@ -332,9 +346,10 @@ def killed(baseline: dict[str, str], run: dict) -> list[str]:
     list of str
         Claim ids, in the baseline's order.
     """
+    asked = [c for c in baseline if run.get("claims") is None or c in run["claims"]]
     if run["crashed"]:
-        return list(baseline)
-    return [claim for claim, verdict in baseline.items() if run["verdicts"].get(claim) != verdict]
+        return asked
+    return [claim for claim in asked if run["verdicts"].get(claim) != baseline[claim]]
 
 
 def mutation_run(
@@ -344,6 +359,7 @@ def mutation_run(
     jobs: int = 2,
     timeout: float = DEFAULT_TIMEOUT,
     progress: Callable[[str], None] | None = None,
+    greedy: bool = False,
 ) -> dict:
     """Run the baseline and every mutant, at most ``jobs`` at a time, and tabulate the kills.
 
@@ -361,6 +377,11 @@ def mutation_run(
         Wall-clock limit of one run [s].
     progress : callable, optional
         Receives a line as each run ends.
+    greedy : bool, optional
+        Check, in each mutant's run, only the claims that no finished mutant has killed yet by a changed
+        verdict (a kill by a raised check or a crash does not count there): what is needed to know
+        ``claims_not_killed`` and ``claims_killed_only_by_crash``, in far less time. The table then holds
+        each mutant's kills among the claims it checked (``claims``); without it, every run checks all.
 
     Returns
     -------
@@ -387,10 +408,35 @@ def mutation_run(
     with tempfile.TemporaryDirectory(prefix="mwip-mutants-") as tmp:
         root = Path(tmp)
 
+        lock = threading.Lock()
+        finished: list[tuple[Mutant | None, dict]] = []
+
+        def remaining() -> list[str] | None:
+            """The claims still to kill, once the baseline is known (greedy only); None: all."""
+            with lock:
+                base = next((r for m, r in finished if m is None and not r["crashed"]), None)
+                if not greedy or base is None:
+                    return None
+                clean = {
+                    claim
+                    for m, r in finished
+                    if m is not None and not r["crashed"]
+                    for claim in killed(base["verdicts"], r)
+                    if claim not in r["raised"]
+                }
+                return [c for c in base["verdicts"] if c not in clean]
+
         def job(i: int, mutant: Mutant | None) -> dict:
             workdir = root / f"{i:02d}"
             workdir.mkdir()
-            result = run_one(mutant, profile, seed, workdir, timeout)
+            claims = remaining() if mutant is not None else None
+            if claims == []:  # every claim is killed already
+                result = {"id": mutant.id, "claims": [], "verdicts": {}, "raised": [], "crashed": False}
+                result.update(error="", seconds=0.0)
+            else:
+                result = run_one(mutant, profile, seed, workdir, timeout, claims)
+            with lock:
+                finished.append((mutant, result))
             say(f"mutant {result['id']}: {'crashed' if result['crashed'] else 'done'} in {result['seconds']:g} s")
             return result
 
@@ -414,6 +460,7 @@ def mutation_run(
                 "killed": killed(baseline, run),
                 "killed_by_crash": [c for c in killed(baseline, run) if run["crashed"] or c in run["raised"]],
                 "crashed": run["crashed"],
+                "claims": run["claims"],
                 "verdicts": run["verdicts"],
                 "error": run["error"],
                 "seconds": run["seconds"],
@@ -481,7 +528,7 @@ def markdown_table(mutations: dict) -> list[str]:
             cells = [
                 ("**killed: check raised**" if c in m["killed_by_crash"] else f"**killed: {m['verdicts'][c]}**")
                 if c in m["killed"]
-                else m["verdicts"][c]
+                else m["verdicts"].get(c, "not checked")  # a greedy run checks only the claims left to kill
                 for c in claims
             ]
         # A "|" inside a cell (|D2|) would split it: escaped.

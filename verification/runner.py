@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import platform
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from mwip_cosim.scenario import PAPER, Scenario
@@ -115,6 +115,46 @@ def verifier_tag() -> str:
     return digest.hexdigest()[:12]
 
 
+#: The claims whose results another claim's check takes: its certificate (observer_convergence takes
+#: observer_lmi's), its ultimate bound (assumption1_paper_scenario takes observer_convergence's).
+PREREQUISITES: dict[str, tuple[str, ...]] = {
+    "observer_convergence": ("observer_lmi",),
+    "assumption1_paper_scenario": ("observer_convergence",),
+}
+
+
+def needed_claims(claims: Sequence[str] | None = None) -> set[str]:
+    """The claims to check for ``claims`` (default all): them and, transitively, their :data:`PREREQUISITES`.
+
+    Parameters
+    ----------
+    claims : sequence of str, optional
+        Claim ids of :data:`CLAIM_IDS`.
+
+    Returns
+    -------
+    set of str
+        The ids to check.
+
+    Raises
+    ------
+    ValueError
+        For an id that is no claim.
+    """
+    if claims is None:
+        return set(CLAIM_IDS)
+    unknown = [c for c in claims if c not in CLAIM_IDS]
+    if unknown:
+        raise ValueError(f"no claim {', '.join(map(repr, unknown))}; the claims are {', '.join(CLAIM_IDS)}")
+    needed, todo = set(), list(claims)
+    while todo:
+        claim = todo.pop()
+        if claim not in needed:
+            needed.add(claim)
+            todo.extend(PREREQUISITES.get(claim, ()))
+    return needed
+
+
 def _versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -139,8 +179,9 @@ def verify(
     keep_going: bool = False,
     workers: int | None = None,
     variant: Variant | Mapping[str, object] | None = None,
+    claims: Sequence[str] | None = None,
 ) -> dict:
-    """Check every claim of :data:`CLAIM_IDS` and write ``summary.json``, ``report.md``, ``report.html``, JUnit XML.
+    """Check the claims of :data:`CLAIM_IDS` and write ``summary.json``, ``report.md``, ``report.html``, JUnit XML.
 
     Parameters
     ----------
@@ -173,6 +214,9 @@ def verify(
         every check that depends on one of them (:data:`CLAIM_INPUTS`) runs with it. The summary records
         it under ``variant``, and each claim's parameters under ``dependencies``. The mutation run stays
         on the start values.
+    claims : sequence of str, optional
+        Check only these claims of :data:`CLAIM_IDS`, and those whose results they take
+        (:data:`PREREQUISITES`); the summary lists the claims checked, and leaves out the figures.
 
     Returns
     -------
@@ -190,13 +234,14 @@ def verify(
     from .report import as_json, write_reports
 
     prof = select_profile(profile)
+    selected = needed_claims(claims)
     if variant is None or not isinstance(variant, Variant):
         variant = Variant.parse(variant, box)
     elif box is not None:
         variant = Variant(variant.changes, box)
     box = variant.box
     say = progress or (lambda line: None)
-    claims: list[Claim] = []
+    checked: list[Claim] = []
     timing: dict[str, float] = {}
     figures: dict = {}
     dependencies: dict[str, list[str]] = {}
@@ -205,7 +250,9 @@ def verify(
 
     raised: list[str] = []
 
-    def timed(name: str, fn: Callable[[VariantView], Claim]) -> Claim:
+    def timed(name: str, fn: Callable[[VariantView], Claim]) -> Claim | None:
+        if name not in selected:
+            return None
         say(f"checking {name} ...")
         start = time.perf_counter()
         # The check sees only the inputs it declares (CLAIM_INPUTS): the dependency table is what it reads.
@@ -229,7 +276,7 @@ def verify(
             )
         timing[name] = time.perf_counter() - start
         claim.reproduce = command
-        claims.append(claim)
+        checked.append(claim)
         return claim
 
     timed("A_positive", lambda v: claim_a_positive(v.box, prof, seed, v.nominal))
@@ -303,7 +350,7 @@ def verify(
         cosim.update(t=result["time"], tilde=tilde, S=result["controller.S"])
         claim = claim_assumption1_paper_scenario(result["time"], tilde, result["plant.theta_b"], v.gains)
         # What the observer's ultimate bound (observer_convergence) predicted for this measurement.
-        observer = next(c for c in claims if c.id == "observer_convergence")
+        observer = next(c for c in checked if c.id == "observer_convergence")
         claim.evidence["observer_ultimate_bound"] = observer.evidence.get("ultimate_bound_and_assumption1")
         return claim
 
@@ -325,15 +372,15 @@ def verify(
     timed("balance_box", lambda v: claim_balance_box(box_run(v)))
     timed("observer_convergence_fmu", lambda v: claim_observer_convergence_fmu(box_run(v)))
     timed("internal_dynamics_fmu", lambda v: claim_internal_dynamics_fmu(box_run(v), v.gains))
-    assert [c.id for c in claims] == list(CLAIM_IDS)
-    if prof.figures and not raised and paper_runs:
+    assert [c.id for c in checked] == [c for c in CLAIM_IDS if c in selected]
+    if prof.figures and not raised and paper_runs and len(checked) == len(CLAIM_IDS):
         figures.update(
             paper=paper_runs[0], cosim=cosim, cases=cases, lmi_curve=lmi_result["curve"], gains=variant.gains
         )
-        box_claims = [c.to_dict() for c in claims if "per_sample" in c.evidence]
+        box_claims = [c.to_dict() for c in checked if "per_sample" in c.evidence]
         figures.update(box_claims=box_claims, box_records=box_records)
     summary = {
-        "claims": [c.to_dict() for c in claims],
+        "claims": [c.to_dict() for c in checked],
         "profile": prof.name,
         "seed": seed,
         "box": box.as_dict(),
@@ -416,4 +463,14 @@ def verdict_table(summary: dict) -> str:
     return "\n".join(f"{r[0]:<{widths[0]}}  {r[1]:<{widths[1]}}  {r[2]:>{widths[2]}}  {r[3]}" for r in rows)
 
 
-__all__ = ["CLAIM_IDS", "CLAIM_INPUTS", "DEFAULT_OUT", "reproduce_command", "verdict_table", "verifier_tag", "verify"]
+__all__ = [
+    "CLAIM_IDS",
+    "CLAIM_INPUTS",
+    "DEFAULT_OUT",
+    "PREREQUISITES",
+    "needed_claims",
+    "reproduce_command",
+    "verdict_table",
+    "verifier_tag",
+    "verify",
+]

@@ -243,6 +243,7 @@ def cmd_verify(
     keep_going: bool = False,
     workers: int | None = None,
     set: list[str] | None = None,
+    claims: str = "",
 ) -> int:
     """``mwip-cosim verify``: a verdict on every claim of the paper (see :func:`verification.verify`).
 
@@ -271,6 +272,8 @@ def cmd_verify(
     set : list of str, optional
         ``COMPONENT.NAME=VALUE`` parameters of the plant or the controller for every check that depends on
         them (:class:`verification.variant.Variant`).
+    claims : str, optional
+        Comma-separated claim ids to check (with the claims they take results from); empty for all.
 
     Returns
     -------
@@ -279,19 +282,21 @@ def cmd_verify(
     """
     from mwip_cosim.scenario.box import UncertaintyBox
     from verification import verify
-    from verification.runner import CLAIM_IDS, verdict_table
+    from verification.runner import needed_claims, verdict_table
     from verification.variant import Variant
 
     try:
         parsed_box = UncertaintyBox.parse(box) if box else None
         variant = Variant.parse(_parse_set(set or []), parsed_box)
+        selected = [c.strip() for c in claims.split(",") if c.strip()] or None
+        needed = needed_claims(selected)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     from verification.mutants import MUTANTS
 
     # One line per claim checked, and one for the continuous-time run of the paper's scenario; with
     # --mutants one more to start the mutation run and one per run (the baseline and each mutant).
-    steps = len(CLAIM_IDS) + 1 + (len(MUTANTS) + 2 if mutants else 0)
+    steps = len(needed) + 1 + (len(MUTANTS) + 2 if mutants else 0)
     with progress_bar("verify", steps, enabled=not quiet) as bar:
         summary = verify(
             out,
@@ -305,6 +310,7 @@ def cmd_verify(
             keep_going=keep_going,
             workers=workers,
             variant=variant,
+            claims=selected,
         )
     print(verdict_table(summary))
     if mutants:
@@ -788,6 +794,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="COMPONENT.NAME=VALUE",
         help="a parameter of the plant or the controller FMU (e.g. controller.gamma=5, plant.mb=300; repeatable) "
         "for every check that depends on it; the report lists which claims depend on which parameters",
+    )
+    p.add_argument(
+        "--claims",
+        default="",
+        metavar="ID,ID",
+        help="check only these claims (and those whose results they take), e.g. balance_box,observer_lmi",
     )
     p.set_defaults(execute=cmd_verify)
     return parser
