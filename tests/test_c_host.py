@@ -11,6 +11,7 @@ import shutil
 import subprocess
 
 import pytest
+from signals import default_sigint
 
 from mwip_cosim.build import c_host_env
 from mwip_cosim.build import unpack_fmu as unpack
@@ -21,7 +22,12 @@ pytestmark = pytest.mark.integration
 def run(c_host, *args: object, env: dict[str, str] | None = None, timeout: float = 300) -> str:
     """Run the C host; it must exit 0 (a signal or a failed load fails the test). Returns stdout."""
     p = subprocess.run(
-        [str(c_host), *map(str, args)], capture_output=True, text=True, env=env or c_host_env(), timeout=timeout
+        [str(c_host), *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=env or c_host_env(),
+        timeout=timeout,
+        preexec_fn=default_sigint,  # the threads command reports whether SIGINT's action is back to the default
     )
     assert p.returncode == 0, f"exit {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
     return p.stdout

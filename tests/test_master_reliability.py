@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from signals import default_sigint
 
 from mwip_cosim.master import Connection, simulate
 from mwip_cosim.scenario import CLOSED_LOOP, simulate_closed_loop
@@ -87,7 +88,9 @@ def test_ctrl_c_stops_the_run_frees_the_fmus_and_keeps_a_complete_partial_result
         "--output",
         str(out),
     ]
-    p = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint
+    )
     deadline = time.time() + 60
     while time.time() < deadline:  # wait until stepping has started (the progress line)
         line = p.stderr.readline()
@@ -136,6 +139,7 @@ def test_ctrl_c_in_a_foreign_python_host_is_handed_back_not_fatal(fmus):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=default_sigint,
     )
     assert p.stdout.readline().strip() == "stepping"
     time.sleep(1.0)

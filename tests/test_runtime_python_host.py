@@ -7,6 +7,7 @@ import sys
 import textwrap
 
 import pytest
+from signals import default_sigint
 
 pytestmark = pytest.mark.integration
 
@@ -61,7 +62,11 @@ SIGINT_HOST = textwrap.dedent(
 def test_sigint_is_held_back_during_dostep_and_arrives_in_the_host(raising_fmu):
     """Ctrl-C during fmi2DoStep: the step completes, the KeyboardInterrupt is the host's, after the call."""
     p = subprocess.run(
-        [sys.executable, "-c", SIGINT_HOST, str(raising_fmu)], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", SIGINT_HOST, str(raising_fmu)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=default_sigint,
     )
     assert p.returncode == 0, p.stderr[-3000:]
     # Unmasked, the KeyboardInterrupt would be raised inside do_step: fmi2Error, theta_w still 0.

@@ -1,7 +1,10 @@
 """``mwip-cosim sweep``: Monte Carlo co-simulations over an uncertainty box, on dask.
 
 Each point of a scrambled Sobol sequence (:class:`scipy.stats.qmc.Sobol`, seeded) over
-:data:`DEFAULT_BOX` is one co-simulation of the FMU files in a dask worker. The result is a Parquet
+:data:`DEFAULT_BOX` is one co-simulation of the FMU files in a dask worker. The client ships the FMU files
+to the workers (:class:`~.shipping.FmuBundle`, by content hash, written once per machine): no task reads
+the client's disk, so workers on other machines run the same sweep. They must run the client's version of
+mwip-cosim, which is checked before any task. The result is a Parquet
 table, one row per sample and controller, written atomically after every few results: re-running with
 the same seed and ``--out`` skips the samples already there, so a sweep can be resumed. A fall or an FMU
 error is a result (``success = False``), not a crash.
@@ -27,6 +30,7 @@ from mwip_cosim.files import atomic_write, atomic_write_json
 from mwip_cosim.master import CosimError
 from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME
 from mwip_cosim.scenario.box import DEFAULT_BOX, draw_samples
+from mwip_cosim.studies.shipping import FmuBundle
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -51,7 +55,7 @@ RESULT_COLUMNS = (
 
 
 def run_sample(
-    fmus_dir: str,
+    fmus: str | FmuBundle,
     controller: str,
     sample: Mapping[str, float],
     box: Mapping[str, tuple[str, float, float, str]],
@@ -62,8 +66,9 @@ def run_sample(
 
     Parameters
     ----------
-    fmus_dir : str
-        Directory of the built FMUs (visible to the worker).
+    fmus : str or FmuBundle
+        The FMU files, shipped (written on the worker's machine once per content), or a directory of them
+        that the worker can see.
     controller : str
         A key of :data:`~.scenario.CONTROLLERS`.
     sample : mapping
@@ -87,6 +92,7 @@ def run_sample(
     row = {**sample, "controller": controller, "error": "", "worker": _worker_name()}
     t0 = time.perf_counter()
     try:
+        fmus_dir = fmus.directory() if isinstance(fmus, FmuBundle) else fmus
         parameters = {box[name][0]: value for name, value in sample.items() if name in box}
         result = simulate_closed_loop(fmus_dir, controller, stop_time=stop_time, step=step, parameters=parameters)
         t = result["time"]
@@ -118,6 +124,23 @@ def run_sample(
     return row
 
 
+def _version() -> str:
+    from importlib.metadata import version
+
+    return version("mwip-cosim")
+
+
+def _check_versions(client) -> None:
+    """Stop before any task if a worker runs another mwip-cosim than the client (its results would differ)."""
+    ours = _version()
+    other = {worker: v for worker, v in client.run(_version).items() if v != ours}
+    if other:
+        raise CosimError(
+            f"worker(s) run another mwip-cosim than this client ({ours}): "
+            + ", ".join(f"{w} has {v}" for w, v in sorted(other.items()))
+        )
+
+
 def _worker_name() -> str:
     try:
         from distributed import get_worker
@@ -146,6 +169,7 @@ def sweep(
     scheduler: str | None = None,
     box: Mapping[str, tuple[str, float, float, str]] = DEFAULT_BOX,
     progress: Callable[[int, int], None] | None = None,
+    connect_timeout: float = 30.0,
 ) -> Path:
     """Run (or resume) a sweep and write ``OUT/results.parquet`` (its report: :mod:`mwip_cosim.reporting.sweep`).
 
@@ -173,11 +197,20 @@ def sweep(
         The uncertainty box.
     progress : callable, optional
         Receives ``(done, total)``.
+    connect_timeout : float, optional
+        How long to try reaching ``scheduler`` [s]. Its security (TLS certificates) is dask's configuration
+        (``distributed.comm.tls``), as for any dask client.
 
     Returns
     -------
     pathlib.Path
         The Parquet table.
+
+    Raises
+    ------
+    CosimError
+        If the FMUs are missing, the scheduler cannot be reached (or refuses this client), a worker runs another
+        mwip-cosim, or the output holds a sweep with other settings.
     """
     require_extra(SWEEP, "sweep", "mwip-cosim sweep")
     import pandas as pd
@@ -210,16 +243,27 @@ def sweep(
     if progress:
         progress(total - len(todo), total)
     if todo:
+        from mwip_cosim.scenario import CONTROLLERS, PLANT_FMU
+
+        bundle = FmuBundle.from_directory(fmus_dir, [PLANT_FMU, *(CONTROLLERS[c] for c in controllers)])
         cluster = (
             None
             if scheduler
             else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
         )
-        client = Client(scheduler or cluster)
         try:
-            futures = [
-                client.submit(run_sample, str(fmus_dir), c, s, box, stop_time, step, pure=False) for s, c in todo
-            ]
+            client = Client(scheduler or cluster, timeout=connect_timeout)
+        except (OSError, TimeoutError, TypeError) as exc:  # distributed: TypeError for a tls:// with no TLS set
+            if cluster is not None:
+                cluster.close()
+            raise CosimError(
+                f"cannot reach the dask scheduler at {scheduler}: {exc} (a TLS scheduler needs dask's "
+                "distributed.comm.tls configuration: the CA, the client certificate and its key)"
+            ) from None
+        try:
+            _check_versions(client)
+            shipped = client.scatter(bundle, broadcast=True)  # once per worker, not once per task
+            futures = [client.submit(run_sample, shipped, c, s, box, stop_time, step, pure=False) for s, c in todo]
             last_write = time.monotonic()
             for future in as_completed(futures):
                 rows.append(future.result())

@@ -1,0 +1,293 @@
+"""The sweep on a cluster: workers that cannot see the client's files, started as on other machines.
+
+A ``dask worker`` runs in its own mount namespace (``unshare -m``), where a tmpfs hides the directory that holds
+the client's FMUs and gives the worker a temporary directory of its own: it is another machine as far as files
+go. The sweep must ship the FMUs to it and give the same results as a local run.
+"""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import ssl
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("cluster")]
+pytest.importorskip("distributed", reason="the [sweep] extra is not installed")
+
+#: The result columns two runs of the same samples must agree on (not where or how long they ran).
+SAME = ("success", "t_fall", "late_max_abs_theta_b", "sup_abs_tau_tilde_d1", "sup_abs_tau_tilde_d2", "max_abs_u")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _unshare_permitted() -> str:
+    """Why a mount namespace cannot be made here, or '' if it can."""
+    if shutil.which("unshare") is None:
+        return "no unshare command"
+    p = subprocess.run(["unshare", "-m", "true"], capture_output=True, text=True)
+    return "" if p.returncode == 0 else f"unshare -m is not permitted: {p.stderr.strip()}"
+
+
+def _wait_for_workers(address: str, n: int, timeout: float = 60.0, **client_kwargs) -> None:
+    from distributed import Client
+
+    with Client(address, timeout=timeout, **client_kwargs) as client:
+        client.wait_for_workers(n, timeout=timeout)
+
+
+@pytest.fixture
+def scheduler():
+    """A ``dask scheduler`` process on localhost, as one starts it on a head node."""
+    port = _free_port()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        yield f"tcp://127.0.0.1:{port}"
+    finally:
+        process.terminate()
+        process.wait(timeout=30)
+
+
+@pytest.fixture
+def hidden_worker(scheduler, fmus, tmp_path):
+    """A worker that cannot see ``tmp_path`` (where the client's FMUs are), with its own temporary directory."""
+    reason = _unshare_permitted()
+    if reason:
+        pytest.skip(reason)
+    client_dir = tmp_path / "client"
+    shutil.copytree(fmus, client_dir / "fmus")
+    script = (
+        f"mount -t tmpfs tmpfs {client_dir} && export TMPDIR={client_dir} && "
+        f"exec {sys.executable} -m dask worker {scheduler} --nworkers 1 --nthreads 1 --no-dashboard --name hidden"
+    )
+    process = subprocess.Popen(
+        ["unshare", "-m", "sh", "-c", script], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        _wait_for_workers(scheduler, 1)
+        yield client_dir / "fmus"
+    finally:
+        process.terminate()
+        process.wait(timeout=30)
+
+
+def test_a_worker_that_cannot_see_the_fmus_runs_the_sweep(scheduler, hidden_worker, tmp_path):
+    import pandas as pd
+    from distributed import Client
+
+    from mwip_cosim.studies.sweep import sweep
+
+    fmus_dir = hidden_worker
+    with Client(scheduler) as client:  # the premise: the worker really is blind to the client's directory
+        assert client.run(lambda: Path(fmus_dir).exists()) == {w: False for w in client.scheduler_info()["workers"]}
+    remote = pd.read_parquet(sweep(fmus_dir, tmp_path / "remote", samples=3, stop_time=2.0, scheduler=scheduler))
+    local = pd.read_parquet(sweep(fmus_dir, tmp_path / "local", samples=3, stop_time=2.0, workers=1))
+    assert (remote["error"] == "").all(), remote["error"].tolist()
+    assert remote[list(SAME)].equals(local[list(SAME)])
+    assert remote["worker"].nunique() == 1 and not remote["worker"].isin(local["worker"]).any()
+
+
+def test_the_local_cluster_listens_on_localhost_only_without_a_dashboard(fmus, tmp_path, monkeypatch):
+    """Nobody else in: the sweep's own cluster takes no connection from another machine, and serves no dashboard."""
+    import urllib.error
+    import urllib.request
+
+    import distributed
+
+    seen = {}
+    real = distributed.LocalCluster
+
+    def spy(*args, **kwargs):
+        cluster = real(*args, **kwargs)
+        http = cluster.scheduler.http_server
+        seen["listening"] = [cluster.scheduler_address] + [
+            a for w in cluster.workers.values() for a in (w.address, w.worker_address)
+        ]
+        seen["http"] = sorted({s.getsockname()[0] for s in http._sockets.values()})
+        port = next(iter(http._sockets.values())).getsockname()[1]
+        try:
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/status", timeout=10)
+            seen["status"] = 200
+        except urllib.error.HTTPError as exc:
+            seen["status"] = exc.code
+        return cluster
+
+    monkeypatch.setattr(distributed, "LocalCluster", spy)
+    from mwip_cosim.studies.sweep import sweep
+
+    sweep(fmus, tmp_path / "s", samples=1, stop_time=0.1, workers=1)
+    assert len(seen["listening"]) == 3 and all(a.startswith("tcp://127.0.0.1:") for a in seen["listening"])
+    assert seen["http"] == ["127.0.0.1"]  # its health and metrics routes, on localhost
+    assert seen["status"] == 404  # no dashboard
+
+
+def test_shipped_fmus_are_written_once_per_content(fmus, tmp_path):
+    from mwip_cosim.studies.shipping import FmuBundle
+
+    bundle = FmuBundle.from_directory(fmus, ["MwipPlant.fmu", "TsmcNdoController.fmu"])
+    first = bundle.directory(tmp_path)
+    mtime = (first / "MwipPlant.fmu").stat().st_mtime_ns
+    time.sleep(0.01)
+    assert bundle.directory(tmp_path) == first and (first / "MwipPlant.fmu").stat().st_mtime_ns == mtime
+    assert sorted(p.name for p in first.iterdir()) == ["MwipPlant.fmu", "TsmcNdoController.fmu"]
+    assert (first / "MwipPlant.fmu").read_bytes() == (fmus / "MwipPlant.fmu").read_bytes()
+    assert [p.name for p in tmp_path.iterdir()] == [bundle.digest]  # nothing partial left beside it
+    corrupt = FmuBundle(bundle.digest, ((bundle.files[0][0], b"x"), *bundle.files[1:]))
+    from mwip_cosim.master import CosimError
+
+    with pytest.raises(CosimError, match="do not match"):
+        corrupt.directory(tmp_path / "other")
+
+
+@pytest.fixture
+def certificates(tmp_path):
+    """A CA and one certificate for 127.0.0.1 signed by it (openssl), as an operator makes them for a cluster."""
+    if shutil.which("openssl") is None:
+        pytest.skip("no openssl command")
+    d = tmp_path / "tls"
+    d.mkdir()
+
+    def openssl(*args: str) -> None:
+        subprocess.run(["openssl", *args], cwd=d, check=True, capture_output=True)
+
+    openssl(
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-days",
+        "1",
+        "-subj",
+        "/CN=mwip-cosim test CA",
+    )
+    openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "node.key", "-out", "node.csr", "-subj", "/CN=localhost")
+    (d / "san.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    openssl(
+        "x509",
+        "-req",
+        "-in",
+        "node.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "node.pem",
+        "-days",
+        "1",
+        "-extfile",
+        "san.cnf",
+    )
+    return {"ca": d / "ca.pem", "cert": d / "node.pem", "key": d / "node.key"}
+
+
+@pytest.fixture
+def tls_cluster(certificates):
+    """A TLS-only scheduler and one worker, both with the certificate: ``dask scheduler --protocol tls``."""
+    port = _free_port()
+    tls = [
+        "--tls-ca-file",
+        str(certificates["ca"]),
+        "--tls-cert",
+        str(certificates["cert"]),
+        "--tls-key",
+        str(certificates["key"]),
+    ]
+    scheduler = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "dask",
+            "scheduler",
+            "--protocol",
+            "tls",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--no-dashboard",
+            *tls,
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    address = f"tls://127.0.0.1:{port}"
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "dask", "worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard", *tls],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        yield address
+    finally:
+        for process in (worker, scheduler):
+            process.terminate()
+            process.wait(timeout=30)
+
+
+def test_the_sweep_runs_on_a_tls_only_cluster_and_a_client_without_the_certificate_is_refused(
+    tls_cluster, certificates, fmus, tmp_path
+):
+    import dask
+    import pandas as pd
+    from distributed import Client
+    from distributed.security import Security
+
+    from mwip_cosim.master import CosimError
+    from mwip_cosim.studies.sweep import sweep
+
+    config = {
+        "distributed.comm.require-encryption": True,
+        "distributed.comm.tls.ca-file": str(certificates["ca"]),
+        "distributed.comm.tls.client.cert": str(certificates["cert"]),
+        "distributed.comm.tls.client.key": str(certificates["key"]),
+    }
+    with dask.config.set(config):  # dask's security configuration, as a user sets it in ~/.config/dask
+        _wait_for_workers(tls_cluster, 1)
+        table = pd.read_parquet(sweep(fmus, tmp_path / "s", samples=2, stop_time=1.0, scheduler=tls_cluster))
+    assert (table["error"] == "").all() and table["success"].all()
+    # Trusting the CA is not enough: the scheduler wants the client's certificate (TLS 1.3 sends the refusal
+    # after the handshake, so it shows at the first read).
+    host, port = tls_cluster.removeprefix("tls://").split(":")
+    anonymous = ssl.create_default_context(cafile=str(certificates["ca"]))
+    with socket.create_connection((host, int(port)), timeout=10) as raw:
+        with pytest.raises((ssl.SSLError, ConnectionError)):
+            with anonymous.wrap_socket(raw, server_hostname=host) as tls:
+                tls.recv(1)
+    # The control: with the certificate, a dask client gets in.
+    with Client(
+        tls_cluster,
+        security=Security(
+            **{
+                "tls_ca_file": str(certificates["ca"]),
+                "tls_client_cert": str(certificates["cert"]),
+                "tls_client_key": str(certificates["key"]),
+                "require_encryption": True,
+            }
+        ),
+        timeout=10,
+    ) as client:
+        assert len(client.scheduler_info()["workers"]) == 1
+    # Without any TLS configuration the sweep stops with one line.
+    with pytest.raises(CosimError, match="cannot reach the dask scheduler"):
+        sweep(fmus, tmp_path / "t", samples=1, stop_time=0.1, scheduler=tls_cluster, connect_timeout=5)
