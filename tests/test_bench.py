@@ -33,7 +33,7 @@ def _check_c_host(section: dict) -> None:
 
 
 def test_bench_measures_every_master_and_writes_its_report(fmus, tmp_path):
-    report = run_bench(fmus, tmp_path, repeats=1, stop_time=0.3, step=1e-3)
+    report = run_bench(fmus, tmp_path, repeats=1, stop_time=0.3, step=1e-3, sweep_samples=4, sweep_stop_time=0.5)
     assert set(report["results"]) == {
         "mwip-cosim",
         "raw ctypes loop, same FMUs",
@@ -52,11 +52,14 @@ def test_bench_measures_every_master_and_writes_its_report(fmus, tmp_path):
     loops = report["c_host"]["loop"]
     assert loops["ours"]["theta_b_end"] == pytest.approx(loops["stock"]["theta_b_end"], rel=1e-12, abs=0)
     assert [r["pairs"] for r in report["scaling"]["pairs"]] == [1, 2, 4, 8]
+    eff = report["sweep_efficiency"]
+    assert set(eff["wall_s"]) == {"1", "2"} and eff["failed"] == 0 and 0 < eff["efficiency"] < 1.5
     assert json.loads((tmp_path / "bench.json").read_text())["steps"] == 300
     md = (tmp_path / "bench.md").read_text()
     assert "| mwip-cosim |" in md
     assert "| C host fmi2DoStep, our runtime: ≤ 1.5 µs per call |" in md
     assert "| fmi2GetReal of 4 |" in md and "| stock runtime preloaded |" in md
+    assert "The sweep's parallel efficiency: 4 samples of 0.5 s" in md
     assert (tmp_path / "bench.png").stat().st_size > 10_000
 
 

@@ -494,7 +494,16 @@ def cmd_fmi_cross_check(fmus: str, out: str) -> int:
     return 0
 
 
-def cmd_bench(fmus: str, out: str, repeats: int, stop_time: float, step: float, verify: list[str], quiet: bool) -> int:
+def cmd_bench(
+    fmus: str,
+    out: str,
+    repeats: int,
+    stop_time: float,
+    step: float,
+    verify: list[str],
+    quiet: bool,
+    sweep_samples: int = 64,
+) -> int:
     """``mwip-cosim bench``: every master on the same FMUs (see :func:`mwip_cosim.reporting.bench.run_bench`).
 
     Parameters
@@ -513,6 +522,8 @@ def cmd_bench(fmus: str, out: str, repeats: int, stop_time: float, step: float, 
         Verification profiles to time.
     quiet : bool
         No progress output.
+    sweep_samples : int, optional
+        Samples of 10 s of the sweep's efficiency measurement (0: not measured).
 
     Returns
     -------
@@ -525,7 +536,14 @@ def cmd_bench(fmus: str, out: str, repeats: int, stop_time: float, step: float, 
         raise argparse.ArgumentTypeError(f"--repeats {repeats}: need at least 1")
     with progress_bar("bench", enabled=not quiet) as bar:
         report = run_bench(
-            fmus, out, repeats=repeats, stop_time=stop_time, step=step, verify_profiles=tuple(verify), progress=bar
+            fmus,
+            out,
+            repeats=repeats,
+            stop_time=stop_time,
+            step=step,
+            verify_profiles=tuple(verify),
+            progress=bar,
+            sweep_samples=sweep_samples,
         )
     print(bench_markdown(report))
     print(f"wrote {Path(out) / 'bench.md'}, bench.json, bench.png")
@@ -723,6 +741,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, default=PAPER_STOP_TIME, help="horizon [s] (default 30)")
     p.add_argument("--step", type=float, default=PAPER_STEP, help="communication step [s] (default %(default)g)")
     p.add_argument("--verify", action="append", default=[], choices=["ci", "thorough"], help="also time verify")
+    p.add_argument(
+        "--sweep-samples",
+        type=int,
+        default=64,
+        metavar="N",
+        help="samples of 10 s of the sweep's efficiency, 2 workers against 1 (default 64; 0: not measured)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(execute=cmd_bench)
 

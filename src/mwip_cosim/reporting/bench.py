@@ -98,6 +98,22 @@ def bench_markdown(report: dict) -> str:
     for key, label in (("horizon", "stop_time_s"), ("pairs", "pairs"), ("step", "step_s")):
         lines += ["", f"Scaling against {key}:", "", f"| {label} | wall [s] | per step [µs] |", "|---|---|---|"]
         lines += [f"| {r[label]:g} | {r['wall_s']:.3f} | {r['us_per_step']:.1f} |" for r in report["scaling"][key]]
+    eff = report.get("sweep_efficiency")
+    if eff:
+        w = eff["workers"]
+        lines += [
+            "",
+            f"The sweep's parallel efficiency: {eff['samples']} samples of {eff['stop_time_s']:g} s (TSMC-NDO) on a "
+            f"LocalCluster of 1 and of {w} workers, from the workers' start (the cluster's start excluded; shipping "
+            "the FMUs, every task and gathering the results included); the client and the scheduler share the cores.",
+            "",
+            "| workers | wall [s] |",
+            "|---|---|",
+            *(f"| {k} | {v:.2f} |" for k, v in eff["wall_s"].items()),
+            "",
+            f"Efficiency T(1) / ({w} T({w})) = {eff['efficiency']:.1%} (goal ≥ {eff['goal']:.0%}: "
+            f"{'met' if eff['met'] else 'not met'}); samples with an error: {eff['failed']}.",
+        ]
     if report["verification_wall_s"]:
         lines += ["", "| verify profile | wall [s] |", "|---|---|"]
         lines += [f"| {p} | {s:.1f} |" for p, s in report["verification_wall_s"].items()]
@@ -192,12 +208,14 @@ def run_bench(
     step: float = PAPER_STEP,
     verify_profiles: tuple[str, ...] = (),
     progress: Callable[[str], None] | None = None,
+    sweep_samples: int = 64,
+    sweep_stop_time: float = 10.0,
 ) -> dict:
     """:func:`~mwip_cosim.studies.bench.measure_bench`, then write ``bench.json``, ``bench.md``, ``bench.png``.
 
     Parameters
     ----------
-    fmus_dir, repeats, stop_time, step, verify_profiles, progress
+    fmus_dir, repeats, stop_time, step, verify_profiles, progress, sweep_samples, sweep_stop_time
         As for :func:`~mwip_cosim.studies.bench.measure_bench`.
     out : str or pathlib.Path, optional
         Output directory.
@@ -208,6 +226,8 @@ def run_bench(
         The measurements, as written to ``bench.json`` (:meth:`BenchReport.to_json`).
     """
     # The study measures, this module writes.
-    report = measure_bench(fmus_dir, repeats, stop_time, step, verify_profiles, progress).to_json()
+    report = measure_bench(
+        fmus_dir, repeats, stop_time, step, verify_profiles, progress, sweep_samples, sweep_stop_time
+    ).to_json()
     write_bench(report, out)
     return report

@@ -491,6 +491,8 @@ class BenchReport:
         ``horizon``, ``pairs`` and ``step``: rows of ``wall_s`` and ``us_per_step``.
     verification_wall_s : dict
         Wall time of ``mwip-cosim verify`` per profile [s].
+    sweep_efficiency : dict
+        :func:`mwip_cosim.studies.sweep.sweep_efficiency` (empty when not measured).
     """
 
     stop_time_s: float
@@ -503,6 +505,7 @@ class BenchReport:
     c_host: dict
     scaling: dict
     verification_wall_s: dict
+    sweep_efficiency: dict
 
     def analysis(self) -> dict:
         """The derived figures the report explains the goals with.
@@ -558,6 +561,8 @@ def measure_bench(
     step: float,
     verify_profiles: tuple[str, ...] = (),
     progress: Callable[[str], None] | None = None,
+    sweep_samples: int = 64,
+    sweep_stop_time: float = 10.0,
 ) -> BenchReport:
     """Measure every master on the same FMUs, then the scaling and (optionally) the verification profiles.
 
@@ -577,6 +582,10 @@ def measure_bench(
         Also time ``mwip-cosim verify --profile P`` for each (minutes).
     progress : callable, optional
         Receives one line per measurement.
+    sweep_samples : int, optional
+        Samples of the sweep's efficiency measurement (2 workers against 1; 0: not measured).
+    sweep_stop_time : float, optional
+        End time of each of those co-simulations [s].
 
     Returns
     -------
@@ -671,6 +680,13 @@ def measure_bench(
             subprocess.run([*cmd, "--out", tmp, "--fmus", str(fmus_dir)], check=False, capture_output=True)
             verification[profile] = time.perf_counter() - t0
 
+    efficiency = {}
+    if sweep_samples:
+        from mwip_cosim.studies.sweep import sweep_efficiency
+
+        say(f"bench: the sweep's efficiency, {sweep_samples} samples of {sweep_stop_time:g} s, 2 workers against 1")
+        efficiency = sweep_efficiency(fmus_dir, sweep_samples, sweep_stop_time, workers=2, step=step)
+
     ours = results["mwip-cosim"]["median_s"]
     measured = {name: r["median_s"] for name, r in results.items()}
     measured |= {f"C host {label}, our runtime": c_host["calls"]["ours"][k] for k, label in C_HOST_CALLS}
@@ -680,7 +696,9 @@ def measure_bench(
         key = "value" if against is None else "ratio"
         goals.append({"what": what, "against": against, key: value, "goal": limit, "met": value <= limit})
     wall_goal = {"goal_s": 1.0, "measured_s": ours, "met": ours <= 1.0}
-    return BenchReport(stop_time, step, n, repeats, results, goals, wall_goal, c_host, scaling, verification)
+    return BenchReport(
+        stop_time, step, n, repeats, results, goals, wall_goal, c_host, scaling, verification, efficiency
+    )
 
 
 def _timed(run: Callable[[], object]) -> float:

@@ -280,6 +280,83 @@ def sweep(
     return table
 
 
+#: The parallel efficiency the sweep must keep on 2 workers against 1 (client and scheduler on the same cores).
+EFFICIENCY_GOAL = 0.85
+
+
+def sweep_efficiency(
+    fmus_dir: str | Path,
+    samples: int = 64,
+    stop_time: float = 10.0,
+    workers: int = 2,
+    seed: int = 0,
+    step: float = PAPER_STEP,
+    box: Mapping[str, tuple[str, float, float, str]] = DEFAULT_BOX,
+) -> dict:
+    """The sweep's parallel efficiency: the same samples on a LocalCluster of 1 worker and of ``workers``.
+
+    Each timing starts once the cluster's workers are up (its start is not the sweep's cost) and includes
+    shipping the FMUs, every task and gathering the results; ``efficiency = T(1) / (workers T(workers))``.
+
+    Parameters
+    ----------
+    fmus_dir : str or pathlib.Path
+        Directory of the built FMUs.
+    samples : int, optional
+        Samples of the box (TSMC-NDO).
+    stop_time : float, optional
+        End time of each co-simulation [s].
+    workers : int, optional
+        Workers of the parallel run.
+    seed : int, optional
+        Seed of the samples.
+    step : float, optional
+        Communication step [s].
+    box : mapping, optional
+        The box.
+
+    Returns
+    -------
+    dict
+        ``samples``, ``stop_time_s``, ``workers``, ``wall_s`` (``{"1": ..., "<workers>": ...}``),
+        ``efficiency``, ``goal`` (:data:`EFFICIENCY_GOAL`), ``met`` and ``failed`` (samples with an error).
+    """
+    require_extra(SWEEP, "sweep", "the sweep's efficiency (mwip-cosim bench)")
+    from distributed import Client, LocalCluster
+
+    from mwip_cosim.scenario import CONTROLLERS, PLANT_FMU
+
+    bundle = FmuBundle.from_directory(fmus_dir, [PLANT_FMU, CONTROLLERS["tsmc-ndo"]])
+    points = draw_samples(samples, seed, box)
+    wall: dict[str, float] = {}
+    failed = 0
+    for n in sorted({1, workers}):
+        with (
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
+            Client(cluster) as client,
+        ):
+            client.wait_for_workers(n)
+            t0 = time.perf_counter()
+            shipped = client.scatter(bundle, broadcast=True)
+            futures = [
+                client.submit(run_sample, shipped, "tsmc-ndo", p, box, stop_time, step, pure=False) for p in points
+            ]
+            rows = client.gather(futures)
+            wall[str(n)] = time.perf_counter() - t0
+            failed = max(failed, sum(1 for r in rows if r["error"]))
+    efficiency = wall["1"] / (workers * wall[str(workers)])
+    return {
+        "samples": samples,
+        "stop_time_s": stop_time,
+        "workers": workers,
+        "wall_s": wall,
+        "efficiency": efficiency,
+        "goal": EFFICIENCY_GOAL,
+        "met": efficiency >= EFFICIENCY_GOAL,
+        "failed": failed,
+    }
+
+
 @dataclass
 class SweepSummary:
     """The sweep's results per controller: what ``report.md`` tabulates.
