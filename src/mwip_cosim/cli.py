@@ -534,6 +534,8 @@ def cmd_bench(
 
     if repeats < 1:
         raise argparse.ArgumentTypeError(f"--repeats {repeats}: need at least 1")
+    if sweep_samples < 0:
+        raise argparse.ArgumentTypeError(f"--sweep-samples {sweep_samples}: need 0 (not measured) or more")
     with progress_bar("bench", enabled=not quiet) as bar:
         report = run_bench(
             fmus,
