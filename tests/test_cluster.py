@@ -12,7 +12,6 @@ import socket
 import ssl
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -30,12 +29,13 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _unshare_permitted() -> str:
-    """Why a mount namespace cannot be made here, or '' if it can."""
+def _unshare_permitted(probe: Path) -> str:
+    """Why a mount namespace with a tmpfs cannot be made here, or '' if it can."""
     if shutil.which("unshare") is None:
         return "no unshare command"
-    p = subprocess.run(["unshare", "-m", "true"], capture_output=True, text=True)
-    return "" if p.returncode == 0 else f"unshare -m is not permitted: {p.stderr.strip()}"
+    probe.mkdir(exist_ok=True)
+    p = subprocess.run(["unshare", "-m", "sh", "-c", f"mount -t tmpfs tmpfs {probe}"], capture_output=True, text=True)
+    return "" if p.returncode == 0 else f"unshare -m with a tmpfs is not permitted: {p.stderr.strip()}"
 
 
 def _wait_for_workers(address: str, n: int, timeout: float = 60.0, **client_kwargs) -> None:
@@ -63,42 +63,61 @@ def scheduler():
 
 
 @pytest.fixture
-def hidden_worker(scheduler, fmus, tmp_path):
-    """A worker that cannot see ``tmp_path`` (where the client's FMUs are), with its own temporary directory."""
-    reason = _unshare_permitted()
+def hidden_worker(scheduler, fmus, tmp_path, tmp_path_factory):
+    """A worker that cannot see this test session's files (the FMUs built for it and the client's copy): a tmpfs
+    over the session's temporary root, which is also the worker's own TMPDIR."""
+    reason = _unshare_permitted(tmp_path / "probe")
     if reason:
         pytest.skip(reason)
+    hidden = tmp_path_factory.getbasetemp()
     client_dir = tmp_path / "client"
     shutil.copytree(fmus, client_dir / "fmus")
+    log = tmp_path / "worker.log"
     script = (
-        f"mount -t tmpfs tmpfs {client_dir} && export TMPDIR={client_dir} && "
+        f"mount -t tmpfs tmpfs {hidden} && export TMPDIR={hidden} && "
         f"exec {sys.executable} -m dask worker {scheduler} --nworkers 1 --nthreads 1 --no-dashboard --name hidden"
     )
-    process = subprocess.Popen(
-        ["unshare", "-m", "sh", "-c", script], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
-    )
+    with log.open("w") as out:
+        process = subprocess.Popen(["unshare", "-m", "sh", "-c", script], stdout=out, stderr=subprocess.STDOUT)
     try:
-        _wait_for_workers(scheduler, 1)
+        try:
+            _wait_for_workers(scheduler, 1)
+        except Exception:
+            pytest.fail(f"the hidden worker did not join: {log.read_text()[-2000:]}")
         yield client_dir / "fmus"
     finally:
         process.terminate()
         process.wait(timeout=30)
 
 
-def test_a_worker_that_cannot_see_the_fmus_runs_the_sweep(scheduler, hidden_worker, tmp_path):
+def test_a_worker_that_cannot_see_the_fmus_runs_the_sweep(scheduler, hidden_worker, fmus, tmp_path):
     import pandas as pd
     from distributed import Client
 
+    from mwip_cosim.studies.shipping import CACHE_DIR, FmuBundle
     from mwip_cosim.studies.sweep import sweep
 
-    fmus_dir = hidden_worker
-    with Client(scheduler) as client:  # the premise: the worker really is blind to the client's directory
-        assert client.run(lambda: Path(fmus_dir).exists()) == {w: False for w in client.scheduler_info()["workers"]}
-    remote = pd.read_parquet(sweep(fmus_dir, tmp_path / "remote", samples=3, stop_time=2.0, scheduler=scheduler))
-    local = pd.read_parquet(sweep(fmus_dir, tmp_path / "local", samples=3, stop_time=2.0, workers=1))
+    client_fmus = hidden_worker
+    with Client(scheduler) as client:  # the premise: its only worker is blind to every file of this session
+        (address,) = client.scheduler_info()["workers"]
+        assert client.run(lambda: [Path(client_fmus).exists(), Path(fmus).exists()]) == {address: [False, False]}
+    remote = pd.read_parquet(sweep(client_fmus, tmp_path / "remote", samples=3, stop_time=2.0, scheduler=scheduler))
+    local = pd.read_parquet(sweep(client_fmus, tmp_path / "local", samples=3, stop_time=2.0, workers=1))
     assert (remote["error"] == "").all(), remote["error"].tolist()
-    assert remote[list(SAME)].equals(local[list(SAME)])
-    assert remote["worker"].nunique() == 1 and not remote["worker"].isin(local["worker"]).any()
+    assert set(remote["worker"]) == {address}
+    same = [c for c in remote.columns if c not in ("wall_time", "worker")]
+    assert remote[same].equals(local[same])
+    # The files came by shipping: they are in the hidden worker's own cache, under its digest.
+    digest = FmuBundle.from_directory(client_fmus, ["MwipPlant.fmu", "TsmcNdoController.fmu"]).digest
+
+    def cached() -> bool:
+        import os
+        import tempfile
+
+        return (Path(tempfile.gettempdir()) / f"{CACHE_DIR}-{os.getuid()}" / digest / "MwipPlant.fmu").is_file()
+
+    with Client(scheduler) as client:
+        assert client.run(cached) == {address: True}
 
 
 def test_the_local_cluster_listens_on_localhost_only_without_a_dashboard(fmus, tmp_path, monkeypatch):
@@ -112,6 +131,7 @@ def test_the_local_cluster_listens_on_localhost_only_without_a_dashboard(fmus, t
     real = distributed.LocalCluster
 
     def spy(*args, **kwargs):
+        seen["kwargs"] = kwargs
         cluster = real(*args, **kwargs)
         http = cluster.scheduler.http_server
         seen["listening"] = [cluster.scheduler_address] + [
@@ -133,16 +153,22 @@ def test_the_local_cluster_listens_on_localhost_only_without_a_dashboard(fmus, t
     assert len(seen["listening"]) == 3 and all(a.startswith("tcp://127.0.0.1:") for a in seen["listening"])
     assert seen["http"] == ["127.0.0.1"]  # its health and metrics routes, on localhost
     assert seen["status"] == 404  # no dashboard
+    # ... by the sweep's own choice, not because bokeh happens to be missing here.
+    assert seen["kwargs"]["dashboard_address"] is None and seen["kwargs"]["host"] == "127.0.0.1"
 
 
-def test_shipped_fmus_are_written_once_per_content(fmus, tmp_path):
+def test_shipped_fmus_are_written_once_per_content(fmus, tmp_path, monkeypatch):
+    import tempfile
+
+    from mwip_cosim.studies import shipping
     from mwip_cosim.studies.shipping import FmuBundle
 
+    writes = []
+    real = tempfile.mkdtemp
+    monkeypatch.setattr(shipping.tempfile, "mkdtemp", lambda **kw: writes.append(kw) or real(**kw))
     bundle = FmuBundle.from_directory(fmus, ["MwipPlant.fmu", "TsmcNdoController.fmu"])
     first = bundle.directory(tmp_path)
-    mtime = (first / "MwipPlant.fmu").stat().st_mtime_ns
-    time.sleep(0.01)
-    assert bundle.directory(tmp_path) == first and (first / "MwipPlant.fmu").stat().st_mtime_ns == mtime
+    assert bundle.directory(tmp_path) == first and len(writes) == 1
     assert sorted(p.name for p in first.iterdir()) == ["MwipPlant.fmu", "TsmcNdoController.fmu"]
     assert (first / "MwipPlant.fmu").read_bytes() == (fmus / "MwipPlant.fmu").read_bytes()
     assert [p.name for p in tmp_path.iterdir()] == [bundle.digest]  # nothing partial left beside it
@@ -151,54 +177,64 @@ def test_shipped_fmus_are_written_once_per_content(fmus, tmp_path):
 
     with pytest.raises(CosimError, match="do not match"):
         corrupt.directory(tmp_path / "other")
+    # A cached folder that someone changed is refused, not used.
+    (tmp_path / "changed").mkdir()
+    changed = bundle.directory(tmp_path / "changed")
+    (changed / "MwipPlant.fmu").write_bytes(b"other code")
+    shipping._CHECKED.clear()
+    with pytest.raises(CosimError, match="does not hold the FMUs"):
+        bundle.directory(tmp_path / "changed")
+
+
+def test_the_cache_is_the_users_own(tmp_path, monkeypatch):
+    import os
+
+    from mwip_cosim.master import CosimError
+    from mwip_cosim.studies.shipping import CACHE_DIR, cache_root
+
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", None)
+    root = cache_root()
+    assert root == tmp_path / f"{CACHE_DIR}-{os.getuid()}" and (root.stat().st_mode & 0o777) == 0o700
+    root.chmod(0o777)
+    with pytest.raises(CosimError, match="others may write"):
+        cache_root()
+    root.rmdir()
+    (tmp_path / "elsewhere").mkdir()
+    root.symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(CosimError, match="a link"):
+        cache_root()
 
 
 @pytest.fixture
 def certificates(tmp_path):
-    """A CA and one certificate for 127.0.0.1 signed by it (openssl), as an operator makes them for a cluster."""
+    """A CA and a certificate for 127.0.0.1 signed by it (openssl), as an operator makes them for a cluster; and a
+    certificate of another CA, a stranger's."""
     if shutil.which("openssl") is None:
         pytest.skip("no openssl command")
     d = tmp_path / "tls"
     d.mkdir()
-
-    def openssl(*args: str) -> None:
-        subprocess.run(["openssl", *args], cwd=d, check=True, capture_output=True)
-
-    openssl(
-        "req",
-        "-x509",
-        "-newkey",
-        "rsa:2048",
-        "-nodes",
-        "-keyout",
-        "ca.key",
-        "-out",
-        "ca.pem",
-        "-days",
-        "1",
-        "-subj",
-        "/CN=mwip-cosim test CA",
-    )
-    openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "node.key", "-out", "node.csr", "-subj", "/CN=localhost")
     (d / "san.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
-    openssl(
-        "x509",
-        "-req",
-        "-in",
-        "node.csr",
-        "-CA",
-        "ca.pem",
-        "-CAkey",
-        "ca.key",
-        "-CAcreateserial",
-        "-out",
-        "node.pem",
-        "-days",
-        "1",
-        "-extfile",
-        "san.cnf",
-    )
-    return {"ca": d / "ca.pem", "cert": d / "node.pem", "key": d / "node.key"}
+
+    def openssl(command: str) -> None:
+        subprocess.run(["openssl", *command.split()], cwd=d, check=True, capture_output=True)
+
+    for ca, node in (("ca", "node"), ("other_ca", "other")):
+        openssl(f"req -x509 -newkey rsa:2048 -nodes -keyout {ca}.key -out {ca}.pem -days 1 -subj /CN={ca}")
+        openssl(f"req -newkey rsa:2048 -nodes -keyout {node}.key -out {node}.csr -subj /CN=localhost")
+        openssl(
+            f"x509 -req -in {node}.csr -CA {ca}.pem -CAkey {ca}.key -CAcreateserial -out {node}.pem -days 1 "
+            "-extfile san.cnf"
+        )
+    return {
+        "ca": d / "ca.pem",
+        "cert": d / "node.pem",
+        "key": d / "node.key",
+        "other_cert": d / "other.pem",
+        "other_key": d / "other.key",
+    }
 
 
 @pytest.fixture
@@ -269,11 +305,19 @@ def test_the_sweep_runs_on_a_tls_only_cluster_and_a_client_without_the_certifica
     # Trusting the CA is not enough: the scheduler wants the client's certificate (TLS 1.3 sends the refusal
     # after the handshake, so it shows at the first read).
     host, port = tls_cluster.removeprefix("tls://").split(":")
+
+    def refusal(context: ssl.SSLContext) -> str:
+        with socket.create_connection((host, int(port)), timeout=10) as raw:
+            with pytest.raises(ssl.SSLError) as error:
+                with context.wrap_socket(raw, server_hostname=host) as tls:
+                    tls.recv(1)
+        return str(error.value)
+
     anonymous = ssl.create_default_context(cafile=str(certificates["ca"]))
-    with socket.create_connection((host, int(port)), timeout=10) as raw:
-        with pytest.raises((ssl.SSLError, ConnectionError)):
-            with anonymous.wrap_socket(raw, server_hostname=host) as tls:
-                tls.recv(1)
+    assert "CERTIFICATE_REQUIRED" in refusal(anonymous)  # the server's alert, not the client's own check
+    stranger = ssl.create_default_context(cafile=str(certificates["ca"]))  # a certificate of another CA
+    stranger.load_cert_chain(str(certificates["other_cert"]), str(certificates["other_key"]))
+    assert "UNKNOWN_CA" in refusal(stranger)
     # The control: with the certificate, a dask client gets in.
     with Client(
         tls_cluster,

@@ -12,6 +12,7 @@ error is a result (``success = False``), not a crash.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -30,10 +31,11 @@ from mwip_cosim.files import atomic_write, atomic_write_json
 from mwip_cosim.master import CosimError
 from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME
 from mwip_cosim.scenario.box import DEFAULT_BOX, draw_samples
-from mwip_cosim.studies.shipping import FmuBundle
+from mwip_cosim.studies.shipping import FmuBundle, ShipFmus, ShippedFmus
 
 if TYPE_CHECKING:
     import pandas as pd
+    from distributed import Client
 
 
 #: The result columns after the sampled parameters.
@@ -55,7 +57,7 @@ RESULT_COLUMNS = (
 
 
 def run_sample(
-    fmus: str | FmuBundle,
+    fmus: str | FmuBundle | ShippedFmus,
     controller: str,
     sample: Mapping[str, float],
     box: Mapping[str, tuple[str, float, float, str]],
@@ -66,9 +68,9 @@ def run_sample(
 
     Parameters
     ----------
-    fmus : str or FmuBundle
-        The FMU files, shipped (written on the worker's machine once per content), or a directory of them
-        that the worker can see.
+    fmus : str, FmuBundle or ShippedFmus
+        The FMU files: shipped to the worker's machine (:class:`~.shipping.ShipFmus`), carried along, or a
+        directory the worker can see. Not finding them is an error of the sweep, not a result.
     controller : str
         A key of :data:`~.scenario.CONTROLLERS`.
     sample : mapping
@@ -89,10 +91,10 @@ def run_sample(
     from mwip_cosim.scenario import simulate_closed_loop
     from mwip_cosim.scenario.metrics import late_max_abs
 
+    fmus_dir = fmus if isinstance(fmus, str | Path) else fmus.directory()  # raises: the sweep stops
     row = {**sample, "controller": controller, "error": "", "worker": _worker_name()}
     t0 = time.perf_counter()
     try:
-        fmus_dir = fmus.directory() if isinstance(fmus, FmuBundle) else fmus
         parameters = {box[name][0]: value for name, value in sample.items() if name in box}
         result = simulate_closed_loop(fmus_dir, controller, stop_time=stop_time, step=step, parameters=parameters)
         t = result["time"]
@@ -130,15 +132,43 @@ def _version() -> str:
     return version("mwip-cosim")
 
 
-def _check_versions(client) -> None:
-    """Stop before any task if a worker runs another mwip-cosim than the client (its results would differ)."""
-    ours = _version()
-    other = {worker: v for worker, v in client.run(_version).items() if v != ours}
-    if other:
-        raise CosimError(
-            f"worker(s) run another mwip-cosim than this client ({ours}): "
-            + ", ".join(f"{w} has {v}" for w, v in sorted(other.items()))
-        )
+def ship(client: Client, bundle: FmuBundle, timeout: float = 60.0) -> ShippedFmus:
+    """Put the bundle's files on every worker's machine, now and on workers that join later.
+
+    Parameters
+    ----------
+    client : distributed.Client
+        The sweep's client.
+    bundle : FmuBundle
+        The FMU files.
+    timeout : float, optional
+        How long to wait for a first worker [s].
+
+    Returns
+    -------
+    ShippedFmus
+        What the tasks take.
+
+    Raises
+    ------
+    CosimError
+        If no worker joins, or a worker cannot take them: it runs another mwip-cosim, has none, or cannot write
+        its cache (the worker's message).
+    """
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except (TimeoutError, OSError):
+        raise CosimError(f"no dask worker joined the scheduler within {timeout:g} s") from None
+    plugin = ShipFmus(bundle, _version())
+    try:
+        responses = client.register_plugin(plugin, name=plugin.name)
+    except Exception as exc:  # a worker that cannot unpickle the plugin (no mwip-cosim there) or refuses it
+        raise CosimError(f"a dask worker cannot take the FMUs: {type(exc).__name__}: {exc}") from None
+    refused = {w: r for w, r in (responses or {}).items() if isinstance(r, dict) and r.get("status") != "OK"}
+    if refused:
+        worker, response = sorted(refused.items())[0]
+        raise CosimError(f"dask worker {worker} cannot take the FMUs: {response.get('exception', response)}")
+    return ShippedFmus(bundle.digest)
 
 
 def _worker_name() -> str:
@@ -246,36 +276,43 @@ def sweep(
         from mwip_cosim.scenario import CONTROLLERS, PLANT_FMU
 
         bundle = FmuBundle.from_directory(fmus_dir, [PLANT_FMU, *(CONTROLLERS[c] for c in controllers)])
-        cluster = (
-            None
-            if scheduler
-            else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
-        )
-        try:
-            client = Client(scheduler or cluster, timeout=connect_timeout)
-        except (OSError, TimeoutError, TypeError) as exc:  # distributed: TypeError for a tls:// with no TLS set
-            if cluster is not None:
-                cluster.close()
-            raise CosimError(
-                f"cannot reach the dask scheduler at {scheduler}: {exc} (a TLS scheduler needs dask's "
-                "distributed.comm.tls configuration: the CA, the client certificate and its key)"
-            ) from None
-        try:
-            _check_versions(client)
-            shipped = client.scatter(bundle, broadcast=True)  # once per worker, not once per task
+        with contextlib.ExitStack() as stack:
+            if scheduler:
+                where = f"the dask scheduler at {scheduler}"
+                cluster = None
+            else:
+                where = "the local dask cluster"
+                cluster = stack.enter_context(
+                    LocalCluster(
+                        n_workers=workers,
+                        threads_per_worker=1,
+                        processes=True,
+                        host="127.0.0.1",
+                        dashboard_address=None,
+                    )
+                )
+            try:
+                client = stack.enter_context(Client(scheduler or cluster, timeout=connect_timeout))
+            # distributed raises TypeError for a tls:// address without a TLS configuration.
+            except (OSError, TimeoutError, TypeError) as exc:
+                raise CosimError(
+                    f"cannot reach {where}: {exc} (a TLS scheduler needs dask's distributed.comm.tls "
+                    "configuration: the CA, the client certificate and its key)"
+                ) from None
+            shipped = ship(client, bundle, connect_timeout)
             futures = [client.submit(run_sample, shipped, c, s, box, stop_time, step, pure=False) for s, c in todo]
             last_write = time.monotonic()
-            for future in as_completed(futures):
-                rows.append(future.result())
-                if progress:
-                    progress(total - len(todo) + len(rows) - len(done), total)
-                if time.monotonic() - last_write > 5.0:  # checkpoint: a killed sweep resumes from here
+            try:
+                for future in as_completed(futures):
+                    rows.append(future.result())
+                    if progress:
+                        progress(total - len(todo) + len(rows) - len(done), total)
+                    if time.monotonic() - last_write > 5.0:  # checkpoint: a killed sweep resumes from here
+                        _write_table(rows, table)
+                        last_write = time.monotonic()
+            finally:  # the rows gathered so far, whatever stopped the sweep
+                if rows:
                     _write_table(rows, table)
-                    last_write = time.monotonic()
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     _write_table(rows, table)
     return table
 
@@ -332,12 +369,14 @@ def sweep_efficiency(
     failed = 0
     for n in sorted({1, workers}):
         with (
-            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
+            LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+            ) as cluster,
             Client(cluster) as client,
         ):
             client.wait_for_workers(n)
             t0 = time.perf_counter()
-            shipped = client.scatter(bundle, broadcast=True)
+            shipped = ship(client, bundle)
             futures = [
                 client.submit(run_sample, shipped, "tsmc-ndo", p, box, stop_time, step, pure=False) for p in points
             ]
