@@ -335,3 +335,14 @@ def test_the_sweep_runs_on_a_tls_only_cluster_and_a_client_without_the_certifica
     # Without any TLS configuration the sweep stops with one line.
     with pytest.raises(CosimError, match="cannot reach the dask scheduler"):
         sweep(fmus, tmp_path / "t", samples=1, stop_time=0.1, scheduler=tls_cluster, connect_timeout=5)
+
+
+def test_a_worker_that_runs_another_mwip_cosim_stops_the_sweep_in_one_line(fmus, tmp_path, monkeypatch):
+    """The worker plugin compares the worker's version with the client's: a mismatch is no result, it stops."""
+    from mwip_cosim.master import CosimError
+    from mwip_cosim.studies import sweep as sweep_module
+
+    monkeypatch.setattr(sweep_module, "_version", lambda: "0.0.0+another")  # the client's side only
+    with pytest.raises(CosimError, match=r"cannot take the FMUs: .*runs mwip-cosim .*, the client 0\.0\.0\+another"):
+        sweep_module.sweep(fmus, tmp_path / "s", samples=1, stop_time=0.1, workers=1)
+    assert not (tmp_path / "s" / "results.parquet").exists()
