@@ -4,9 +4,10 @@ Each point of a scrambled Sobol sequence (:class:`scipy.stats.qmc.Sobol`, seeded
 :data:`DEFAULT_BOX` is one co-simulation of the FMU files in a dask worker. The client ships the FMU files
 to every worker through a worker plugin (:func:`ship`: :class:`~.shipping.ShipFmus`, by content hash,
 written once per machine, also on workers that join later): no task reads the client's disk, so workers on
-other machines run the same sweep. A worker must run the client's mwip-cosim; the plugin checks it. The result is a Parquet
-table, one row per sample and controller, written atomically after every few results: re-running with
-the same seed and ``--out`` skips the samples already there, so a sweep can be resumed. A fall or an FMU
+other machines run the same sweep. A worker must run the client's mwip-cosim; the plugin checks it.
+The result is a Parquet table, one row per sample and controller, written atomically after every few
+results: re-running with the same seed and ``--out`` skips the samples already there, so a sweep can be
+resumed. A fall or an FMU
 error is a result (``success = False``), not a crash.
 """
 
