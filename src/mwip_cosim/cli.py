@@ -7,6 +7,7 @@ Errors are printed as one line on stderr.
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from pathlib import Path
 
@@ -503,6 +504,7 @@ def cmd_bench(
     verify: list[str],
     quiet: bool,
     sweep_samples: int = 64,
+    against: list[str] | None = None,
 ) -> int:
     """``mwip-cosim bench``: every master on the same FMUs (see :func:`mwip_cosim.reporting.bench.run_bench`).
 
@@ -524,6 +526,8 @@ def cmd_bench(
         No progress output.
     sweep_samples : int, optional
         Samples of 10 s of the sweep's efficiency measurement (0: not measured).
+    against : list of str, optional
+        ``[cli, fmus]`` of another build, whose ``simulate`` process is timed beside ours.
 
     Returns
     -------
@@ -536,6 +540,12 @@ def cmd_bench(
         raise argparse.ArgumentTypeError(f"--repeats {repeats}: need at least 1")
     if sweep_samples < 0:
         raise argparse.ArgumentTypeError(f"--sweep-samples {sweep_samples}: need 0 (not measured) or more")
+    if against is not None:
+        cli, other_fmus = against
+        if shutil.which(cli) is None:
+            raise argparse.ArgumentTypeError(f"--against {cli}: no such executable")
+        if not Path(other_fmus, "MwipPlant.fmu").is_file():
+            raise argparse.ArgumentTypeError(f"--against ... {other_fmus}: no MwipPlant.fmu there")
     with progress_bar("bench", enabled=not quiet) as bar:
         report = run_bench(
             fmus,
@@ -546,6 +556,7 @@ def cmd_bench(
             verify_profiles=tuple(verify),
             progress=bar,
             sweep_samples=sweep_samples,
+            against=None if against is None else (against[0], against[1]),
         )
     print(bench_markdown(report))
     print(f"wrote {Path(out) / 'bench.md'}, bench.json, bench.png")
@@ -749,6 +760,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=64,
         metavar="N",
         help="samples of 10 s of the sweep's efficiency, 2 workers against 1 (default 64; 0: not measured)",
+    )
+    p.add_argument(
+        "--against",
+        nargs=2,
+        metavar=("CLI", "FMUS"),
+        help="also time `simulate` of another build beside ours: its mwip-cosim executable and its FMU directory",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(execute=cmd_bench)

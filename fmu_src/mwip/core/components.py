@@ -23,6 +23,19 @@ from .observer import disturbance_estimate, initial_observer_state, observer_tra
 from .params import LqrGains, MwipParams, TsmcGains, TsmcNdoGains, inertia
 from .surface import cubic_coefficients, reference_trajectory
 
+
+def _state(values) -> State:
+    """Four floats from a sequence (a snapshot through JSON holds lists)."""
+    x0, x1, x2, x3 = values
+    return (float(x0), float(x1), float(x2), float(x3))
+
+
+def _pair(values) -> tuple[float, float]:
+    """Two floats from a sequence."""
+    x0, x1 = values
+    return (float(x0), float(x1))
+
+
 #: Most RK4 substeps one communication step may take (a guard against a tiny ``max_substep``).
 MAX_SUBSTEPS = 1_000_000
 
@@ -58,15 +71,28 @@ class PlantModel:
         self.k = inertia(params)
         self.Dw = params.Dw
         self.Db = params.Db
-        self.disturbance = tuple(disturbance)
+        amplitude, omega, phase = disturbance
+        self.disturbance = (float(amplitude), float(omega), float(phase))
         self.max_substep = max_substep
-        self.state: State = tuple(float(x) for x in initial_state)
+        self.state: State = _state(initial_state)
         self.t_fall: float | None = None
 
     @property
     def fallen(self) -> bool:
         """True once ``|theta_b|`` has reached ``pi/2``."""
         return self.t_fall is not None
+
+    def outputs(self) -> tuple[float, float, float, float, float]:
+        """What the plant FMU outputs: the state and the fall flag.
+
+        Returns
+        -------
+        tuple of float
+            ``(theta_w [rad], omega_w [rad/s], theta_b [rad], omega_b [rad/s], fallen [1])``, ``fallen`` 1.0
+            once the body has fallen, else 0.0.
+        """
+        x0, x1, x2, x3 = self.state
+        return (x0, x1, x2, x3, 0.0 if self.t_fall is None else 1.0)
 
     def snapshot(self) -> dict:
         """The evolving state, as JSON-serialisable data (FMU get/set state).
@@ -86,7 +112,7 @@ class PlantModel:
         snapshot : dict
             A value of :meth:`snapshot`, possibly through JSON.
         """
-        self.state = tuple(float(x) for x in snapshot["state"])
+        self.state = _state(snapshot["state"])
         self.t_fall = None if snapshot["t_fall"] is None else float(snapshot["t_fall"])
 
     def step(self, t: float, h: float, u: float, tau_ext: float = 0.0) -> bool:
@@ -194,6 +220,21 @@ class SampledController:
         self.inputs[index] = value
         self._outputs = None
 
+    def set_inputs(self, positions: list[int], values: list[float]) -> None:
+        """Set several inputs at once, as :meth:`set_input`.
+
+        Parameters
+        ----------
+        positions : list of int
+            Input positions, as ``index`` of :meth:`set_input`.
+        values : list of float
+            New values, in rad or rad/s.
+        """
+        inputs = self.inputs
+        for index, value in zip(positions, values):
+            inputs[index] = value
+        self._outputs = None
+
     def outputs(self) -> tuple[float, float, float, float, float]:
         """Outputs at the current time from the current inputs.
 
@@ -219,8 +260,10 @@ class SampledController:
         """Freeze the initial values from the current inputs; later calls do nothing."""
         if self.coefficients is not None:
             return
-        no_cubic = self.Tf is None
-        self.coefficients = (0.0,) * 4 if no_cubic else cubic_coefficients(self.inputs[2], self.inputs[3], self.Tf)
+        Tf = self.Tf
+        self.coefficients = (
+            (0.0, 0.0, 0.0, 0.0) if Tf is None else cubic_coefficients(self.inputs[2], self.inputs[3], Tf)
+        )
         self.start_inputs = tuple(self.inputs)
         self._on_start()
         self._outputs = None
@@ -242,8 +285,11 @@ class SampledController:
         tuple of float
             The augmenting function and its derivatives.
         """
-        coefficients = self.coefficients or cubic_coefficients(self.inputs[2], self.inputs[3], self.Tf)
-        return reference_trajectory(self.t - self.start_time, coefficients, self.Tf)
+        Tf = self.Tf
+        if Tf is None:
+            return (0.0, 0.0, 0.0)  # a law without the cubic: v = 0
+        coefficients = self.coefficients or cubic_coefficients(self.inputs[2], self.inputs[3], Tf)
+        return reference_trajectory(self.t - self.start_time, coefficients, Tf)
 
     def step(self, t: float, h: float) -> None:
         """Move from the communication point ``t`` to ``t + h``.
@@ -288,7 +334,7 @@ class SampledController:
         self.t = float(snapshot["t"])
         self.inputs = [float(x) for x in snapshot["inputs"]]
         c = snapshot["coefficients"]
-        self.coefficients = None if c is None else tuple(float(x) for x in c)
+        self.coefficients = None if c is None else _state(c)
         x0 = snapshot.get("start_inputs")
         self.start_inputs = None if x0 is None else tuple(float(x) for x in x0)
         self._restore_own(snapshot)
@@ -383,13 +429,14 @@ class TsmcNdoController(SampledController):
         return {"z": list(self.z), "last_step": last}
 
     def _restore_own(self, snapshot: dict) -> None:
-        self.z = tuple(float(x) for x in snapshot["z"])
+        self.z = _pair(snapshot["z"])
         last = snapshot["last_step"]
         if last is None:
             self.last_step = None
         else:
             sample0, u0, z0, h = last
-            self.last_step = (tuple(float(x) for x in sample0), float(u0), tuple(float(x) for x in z0), float(h))
+            theta_b, omega_w, omega_b = sample0
+            self.last_step = ((float(theta_b), float(omega_w), float(omega_b)), float(u0), _pair(z0), float(h))
 
     def _on_start(self) -> None:
         self.z = initial_observer_state(self.X, self.inputs[1], self.inputs[3])

@@ -178,7 +178,7 @@ class TsmcGains:
     D: float = 0.3
     c: float = 3.0
     phi: float = 0.05
-    Tf: float = TsmcNdoGains.Tf
+    Tf: float = TsmcNdoGains().Tf
 
 
 @dataclass(frozen=True)

@@ -71,20 +71,19 @@ class ControllerSlave(MwipSlave):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
-        self._inputs = list(PAPER_INITIAL_STATE)
         self._step_warned = False
-        for i, (name, unit, text) in enumerate(zip(STATE, STATE_UNITS, self.input_texts)):
+        for name, unit, text, start in zip(STATE, STATE_UNITS, self.input_texts, PAPER_INITIAL_STATE):
             self.input(
                 name,
                 f"{text}; start: the paper's initial state; x(0) is its value at exitInitializationMode, or, if all "
                 f"four inputs were 0 there, their first values not all 0 set before the first doStep ends [{unit}]",
-                (lambda i=i: self._inputs[i]),
-                (lambda v, i=i: self._set_input(i, v)),
+                start,
             )
-        for i, (name, unit, text, source) in enumerate(zip(OUTPUTS, OUTPUT_UNITS, self.output_texts, OUTPUT_SOURCES)):
+        # The order of SampledController.outputs().
+        for name, unit, text, source in zip(OUTPUTS, OUTPUT_UNITS, self.output_texts, OUTPUT_SOURCES):
             if text is None:
                 text = f"Always 0: the {self.law} has no {source} (uniform controller interface)"
-            self.output(name, f"{text} [{unit}]", (lambda i=i: self.core.outputs()[i]), depends_on=self.feedthrough)
+            self.output(name, f"{text} [{unit}]", depends_on=self.feedthrough)
 
     def nominal(self) -> MwipParams:
         """The nominal model from the parameters (no friction: it is part of the lumped disturbance).
@@ -106,10 +105,19 @@ class ControllerSlave(MwipSlave):
         """
         return {"start_time": self.start_time, "inputs": tuple(self._inputs)}
 
-    def _set_input(self, index: int, value: float) -> None:
-        self._inputs[index] = value
-        if self._core is not None:
-            self._core.set_input(index, value)
+    def inputs_changed(self, positions: list[int], values: list[float]) -> None:
+        """Hand the inputs to the core controller, if it is built.
+
+        Parameters
+        ----------
+        positions : list of int
+            Positions in :data:`mwip.core.params.STATE`.
+        values : list of float
+            Finite values [rad, rad/s].
+        """
+        core = self._core
+        if core is not None:
+            core.set_inputs(positions, values)
 
     def adapter_state(self) -> dict:
         """The held inputs and whether the step warning has been logged.

@@ -29,6 +29,7 @@ from pythonfmu.variables import Integer as _Integer
 from pythonfmu.variables import Real as _Real
 from pythonfmu.variables import String as _String
 
+from .fast import read, write
 from .parameters import ParameterError
 
 
@@ -108,8 +109,12 @@ def guard_input(slave: Any, name: str, getter: Callable[[], float], setter: Call
 class GuardedAccess:
     """fmi2Get/fmi2Set of every type and fmi2DoStep, guarded (a mixin of the FMUs).
 
-    ``get_real``, ``get_boolean`` and ``set_real`` take a fast path through
-    tables built once; anything unusual goes to the slow path, which reports it.
+    ``get_real`` and ``set_real`` take a fast path: one call of
+    :meth:`~.variables.Variables.output_values` for all the outputs asked, one of
+    :meth:`~.variables.Variables.set_inputs` for all the inputs set, through the value-reference
+    tables that :mod:`.variables` fills at declaration. Anything unusual (another variable, a value
+    that is not finite, an exception) goes to the slow path, which reads or sets variable by
+    variable through the guarded getters and setters, and reports what went wrong.
 
     Parameters
     ----------
@@ -120,22 +125,6 @@ class GuardedAccess:
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._unavailable: list[str] = []  # outputs read while the model cannot be built, this call
-        self._tables: tuple[dict, dict, dict] | None = None
-
-    def _fast_tables(self) -> tuple[dict, dict, dict]:
-        """Value reference to unguarded Real getter, guarded Real setter, unguarded Boolean getter; built once."""
-        tables = self._tables
-        if tables is None:
-            raw = self._raw_getters
-            reals = [(vr, var) for vr, var in self.vars.items() if isinstance(var, _Real)]
-            flags = [(vr, var) for vr, var in self.vars.items() if isinstance(var, _Boolean)]
-            tables = (
-                {vr: raw.get(var.name, var.getter) for vr, var in reals},
-                {vr: var.setter for vr, var in reals if var.setter is not None},
-                {vr: raw.get(var.name, var.getter) for vr, var in flags},
-            )
-            self._tables = tables
-        return tables
 
     def _get(self, cls: type, convert: Callable[[Any], Any], default: Any, vrs: list[int]) -> list[Any]:
         kind = cls.__name__  # Real, Integer, Boolean, String: as in the FMI call's name
@@ -173,11 +162,10 @@ class GuardedAccess:
     def get_real(self, vrs: list[int]) -> list[float]:
         """fmi2GetReal; outputs that need the model while its parameters are invalid read 0.0, with fmi2Error.
 
-        The fast path calls the getters unguarded, once for the whole list;
-        if anything goes wrong (an unknown value reference, an exception, a
-        non-finite value) the slow, guarded path reads the list again and
-        reports what went wrong. The getters only read, so reading twice is
-        harmless.
+        The fast path (:func:`.fast.read`) reads the outputs once for the whole list, unguarded. If
+        anything goes wrong (a value reference that is no output, an exception, a value that is not
+        finite) the slow, guarded path reads the list again and reports what went wrong. Reading only
+        reads, so reading twice is harmless.
 
         Parameters
         ----------
@@ -190,28 +178,17 @@ class GuardedAccess:
             The values.
         """
         try:
-            getters = self._fast_tables()[0]
-            values = [getters[vr]() for vr in vrs]
-            if all(map(math.isfinite, values)):
-                return values
+            return read(self.output_values(), self._output_index, vrs)
         except Exception:  # noqa: S110 - reported by the guarded path below
-            pass
-        return self._get(_Real, float, 0.0, vrs)
-
-    def get_boolean(self, vrs: list[int]) -> list[bool]:
-        """fmi2GetBoolean of the value references ``vrs`` (list of int): a list of bool, as :meth:`get_real`."""
-        try:
-            getters = self._fast_tables()[2]
-            return [bool(getters[vr]()) for vr in vrs]
-        except Exception:
-            return self._get(_Boolean, bool, False, vrs)
+            return self._get(_Real, float, 0.0, vrs)
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """fmi2SetReal; a value reference that is not a settable Real is refused with fmi2Error.
 
-        The setters are guarded; on an unknown value reference or an output
-        the slow path sets everything again (setting is idempotent) and
-        reports the culprit.
+        The fast path (:func:`.fast.write`) holds finite input values at once and tells the
+        adapter (:meth:`~.variables.Variables.inputs_changed`). Parameters, a value that is not
+        finite (refused), an unknown value reference or an output go to the slow path, which sets
+        variable by variable through the guarded setters and reports the culprit.
 
         Parameters
         ----------
@@ -221,14 +198,15 @@ class GuardedAccess:
             The values.
         """
         try:
-            setters = self._fast_tables()[1]
-            for vr, value in zip(vrs, values):
-                setters[vr](value)
-        except KeyError:
+            positions = write(self._inputs, self._input_index, vrs, values)
+        except Exception:  # nothing was set: the guarded path sets what it may and reports the rest
             self._set(_Real, vrs, values)
+        else:
+            self.inputs_changed(positions, values)
 
     # These FMUs have no Integer or String variable and no Boolean input: the calls log that the
     # value references are not of the type (or not settable) and read zeros, False, "".
+    get_boolean = partialmethod(_get, _Boolean, bool, False)
     get_integer = partialmethod(_get, _Integer, int, 0)
     get_string = partialmethod(_get, _String, str, "")
     set_boolean = partialmethod(_set, _Boolean)
@@ -264,7 +242,7 @@ class GuardedAccess:
         if self._problems:
             self.log(f"cannot step: invalid parameters: {'; '.join(self._problems)}", Fmi2Status.error)
             return False
-        if not (math.isfinite(step_size) and step_size > 0.0 and math.isfinite(current_time)):
+        if not (0.0 < step_size < math.inf and -math.inf < current_time < math.inf):  # nan compares False
             self.log(
                 f"doStep(t={current_time!r}, h={step_size!r}) refused: the communication step must be finite "
                 "and > 0, the time finite",

@@ -71,39 +71,26 @@ class MwipPlant(MwipSlave):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
-        self.u = 0.0
-        self.tau_ext = 0.0
         self._fall_logged = False
-        self.input("u", "Wheel motor torque u, tau = (u, 0), eq. (4) [N.m]", lambda: self.u, self._set_u)
-        self.input(
-            "tau_ext",
-            "Extra external torque added to tau_ex of eq. (31) (default 0) [N.m]",
-            lambda: self.tau_ext,
-            self._set_tau_ext,
-        )
+        self.input("u", "Wheel motor torque u, tau = (u, 0), eq. (4) [N.m]", 0.0)
+        self.input("tau_ext", "Extra external torque added to tau_ex of eq. (31) (default 0) [N.m]", 0.0)
         descriptions = (
             "Wheel rotation angle theta_w, q1 of eq. (4)",
             "Wheel angular velocity d(theta_w)/dt, eq. (4)",
             "Body inclination angle theta_b, q2 of eq. (4); +-pi/2 once fallen",
             "Body angular velocity d(theta_b)/dt, eq. (4)",
         )
-        for i, (name, unit, text) in enumerate(zip(STATE, STATE_UNITS, descriptions)):
-            self.output(name, f"{text} [{unit}]", (lambda i=i: self.core.state[i]), depends_on=())
+        # The order of PlantModel.outputs().
+        for name, unit, text in zip(STATE, STATE_UNITS, descriptions):
+            self.output(name, f"{text} [{unit}]", depends_on=())
         # A Real 0/1, not a Boolean: a master that reads every output with fmi2GetReal reads it too.
         self.output(
             "fallen",
             "1 once |theta_b| of eq. (4) has reached pi/2, else 0; the state is then frozen (a Real flag, so that "
             "masters reading every output with fmi2GetReal read it) [1]",
-            lambda: 1.0 if self.core.fallen else 0.0,
             depends_on=(),
             variability=Fmi2Variability.discrete,
         )
-
-    def _set_u(self, value: float) -> None:
-        self.u = value
-
-    def _set_tau_ext(self, value: float) -> None:
-        self.tau_ext = value
 
     def adapter_state(self) -> dict:
         """The held torques and whether the fall has been logged.
@@ -113,7 +100,8 @@ class MwipPlant(MwipSlave):
         dict
             JSON-serialisable values.
         """
-        return {"u": self.u, "tau_ext": self.tau_ext, "fall_logged": self._fall_logged}
+        u, tau_ext = self._inputs
+        return {"u": u, "tau_ext": tau_ext, "fall_logged": self._fall_logged}
 
     def restore_adapter_state(self, state: dict) -> None:
         """Restore what :meth:`adapter_state` returned.
@@ -123,8 +111,7 @@ class MwipPlant(MwipSlave):
         state : dict
             A value of :meth:`adapter_state`.
         """
-        self.u = float(state["u"])
-        self.tau_ext = float(state["tau_ext"])
+        self._inputs = [float(state["u"]), float(state["tau_ext"])]
         self._fall_logged = bool(state["fall_logged"])
 
     def build_core(self) -> PlantModel:
@@ -137,8 +124,9 @@ class MwipPlant(MwipSlave):
     def step(self, current_time: float, step_size: float) -> bool:
         """Advance the plant with ``u`` and ``tau_ext`` held."""
         plant = self.core
+        u, tau_ext = self._inputs
         try:
-            fell = plant.step(current_time, step_size, self.u, self.tau_ext)
+            fell = plant.step(current_time, step_size, u, tau_ext)
         except (ValueError, FloatingPointError) as exc:
             self.log(f"doStep(t={current_time!r}, h={step_size!r}) refused: {exc}", Fmi2Status.error)
             return False

@@ -38,3 +38,21 @@ class MwipSlave(GuardedAccess, FmuState, ParameterStore, Variables, Fmi2Slave):
     author = "mwip-cosim developers"
     license = "MIT"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=PAPER_STOP_TIME, step_size=PAPER_STEP)
+
+    def output_values(self) -> tuple[float, ...]:
+        """The core object's outputs now (``outputs()`` of :mod:`mwip.core.components`), built if needed.
+
+        Returns
+        -------
+        tuple of float
+            In the order of the FMU's outputs.
+
+        Raises
+        ------
+        ParameterError
+            If the parameters are invalid (the guarded path of :mod:`.guard` reports it).
+        """
+        core = self._core
+        if core is None:
+            core = self.core
+        return core.outputs()

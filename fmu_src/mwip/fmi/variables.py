@@ -160,7 +160,48 @@ class Variables:
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._raw_getters: dict[str, Callable[[], Any]] = {}  # the outputs' unguarded getters, by name
+        #: The values the inputs hold, by position (:meth:`input`); the adapter's, whatever its core does.
+        self._inputs: list[float] = []
+        #: Value reference to position, of the inputs in :attr:`_inputs` and of the outputs in
+        #: :meth:`output_values`: the fast paths of fmi2SetReal / fmi2GetReal (:mod:`.guard`).
+        self._input_index: dict[int, int] = {}
+        self._output_index: dict[int, int] = {}
+
+    def output_values(self) -> tuple[float, ...]:
+        """Every output's value, in the order of declaration: what the core object computes now.
+
+        Subclasses override; may raise (the guarded path of :mod:`.guard` reports it).
+
+        Returns
+        -------
+        tuple of float
+            One value per :meth:`output`.
+        """
+        raise NotImplementedError
+
+    def set_inputs(self, positions: list[int], values: list[float]) -> None:
+        """Hold new input values (already checked finite), then :meth:`inputs_changed`.
+
+        Parameters
+        ----------
+        positions : list of int
+            Positions in :attr:`_inputs`, in the order of :meth:`input`.
+        values : list of float
+            The values, finite.
+        """
+        inputs = self._inputs
+        for i, value in zip(positions, values):
+            inputs[i] = value
+        self.inputs_changed(positions, values)
+
+    def inputs_changed(self, positions: list[int], values: list[float]) -> None:
+        """The inputs at ``positions`` now hold ``values``; a subclass passes them on to its core object.
+
+        Parameters
+        ----------
+        positions, values : list
+            As for :meth:`set_inputs`.
+        """
 
     def declare(
         self,
@@ -171,7 +212,7 @@ class Variables:
         getter: Callable[[], Any],
         setter: Callable[[Any], None] | None = None,
         **kwargs: Any,
-    ) -> None:
+    ) -> int:
         """Register a variable: a :class:`Real` with the unit that ends its description, else a :class:`Boolean`.
 
         Parameters
@@ -190,16 +231,23 @@ class Variables:
             Sets the value (None: an output).
         **kwargs
             ``initial`` and ``depends_on`` (outputs).
+
+        Returns
+        -------
+        int
+            The variable's value reference.
         """
         unit = unit_of(description)
         common = dict(causality=causality, description=description, getter=getter, setter=setter, **kwargs)
         if unit is None:
-            self.register_variable(Boolean(name, variability=Fmi2Variability.discrete, **common))
+            var: _Real | _Boolean = Boolean(name, variability=Fmi2Variability.discrete, **common)
         else:
-            self.register_variable(Real(name, unit, variability=variability, **common))
+            var = Real(name, unit, variability=variability, **common)
+        self.register_variable(var)
+        return var.value_reference
 
-    def input(self, name: str, description: str, getter: Callable[[], float], setter: Callable[[float], None]) -> None:
-        """Declare a continuous Real input; a non-finite value is refused.
+    def input(self, name: str, description: str, start: float) -> None:
+        """Declare a continuous Real input, the next position of :attr:`_inputs`; a non-finite value is refused.
 
         Parameters
         ----------
@@ -207,21 +255,24 @@ class Variables:
             Variable name.
         description : str
             Description citing the paper, ending in its unit in brackets.
-        getter, setter : callable
-            Access to the value.
+        start : float
+            The value held until one is set.
         """
-        guarded = guard_input(self, name, getter, setter)
-        self.declare(name, description, Fmi2Causality.input, Fmi2Variability.continuous, getter, guarded)
+        i = len(self._inputs)
+        self._inputs.append(float(start))
+        getter = lambda: self._inputs[i]  # noqa: E731 - one per variable, made once
+        guarded = guard_input(self, name, getter, lambda value: self.set_inputs([i], [value]))
+        vr = self.declare(name, description, Fmi2Causality.input, Fmi2Variability.continuous, getter, guarded)
+        self._input_index[vr] = i
 
     def output(
         self,
         name: str,
         description: str,
-        getter: Callable[[], Any],
         depends_on: Sequence[str],
         variability: Fmi2Variability = Fmi2Variability.continuous,
     ) -> None:
-        """Declare an output with ``initial="exact"`` and its dependencies.
+        """Declare an output with ``initial="exact"`` and its dependencies: the next value of :meth:`output_values`.
 
         Parameters
         ----------
@@ -229,16 +280,14 @@ class Variables:
             Variable name.
         description : str
             Description citing the paper, ending in its unit in brackets; without one, a Boolean.
-        getter : callable
-            Returns the current value.
         depends_on : sequence of str
             Inputs it depends on at the same instant (empty: none).
         variability : pythonfmu.Fmi2Variability, optional
             Continuous (default), or discrete for a Real that changes only at instants (a flag).
         """
-        self._raw_getters[name] = getter  # the fast paths of get_real/get_boolean call it unguarded
-        guarded = guard_getter(self, name, getter)
-        self.declare(
+        i = len(self._output_index)
+        guarded = guard_getter(self, name, lambda: self.output_values()[i])
+        vr = self.declare(
             name,
             description,
             Fmi2Causality.output,
@@ -247,6 +296,7 @@ class Variables:
             initial=Fmi2Initial.exact,
             depends_on=depends_on,
         )
+        self._output_index[vr] = i
 
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
         """Model description with units, ``<UnitDefinitions>`` and dependencies.

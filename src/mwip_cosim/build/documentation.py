@@ -31,6 +31,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from mwip_cosim.build.accelerate import bundled_accelerator
 from mwip_cosim.build.fmus import FMUS, fmu_tag, source_dir, variable_rows
 from mwip_cosim.files import atomic_write
 
@@ -312,6 +313,7 @@ def render_page(
     git = git if git is not None else git_provenance()
     with zipfile.ZipFile(fmu) as zf:
         docstring = _class_docstring(zf, model)
+        core = bundled_accelerator(zf.namelist())
     verification, verified = _verification_section(spec, tag, summary, verifier_tag)
     e = html.escape
     page = [
@@ -343,6 +345,7 @@ def render_page(
                 ("GUID", md.guid),
                 ("generation tool", md.generationTool or ""),
                 ("source tag (hash of the model sources)", tag or "unknown"),
+                ("core", core),
                 ("git commit", git.get("commit") or f"none ({git.get('note', '')})"),
             ],
         ),

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import mwip
+from mwip_cosim.build.accelerate import accelerator_mode, compile_core
 from mwip_cosim.build.native import (
     LIBRARY_EXTENSIONS,
     RUNTIME_HEADERS,
@@ -250,6 +251,7 @@ def source_tag() -> str:
     """
     root = source_dir()
     digest = hashlib.sha256(ENTRY_SCRIPT.encode())
+    digest.update(accelerator_mode().encode())  # a compiled and a pure build of the same sources differ
     for path in _sources():
         digest.update(path.relative_to(root).as_posix().encode())
         digest.update(b"\0")
@@ -382,6 +384,8 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
     if unknown:
         raise BuildError(f"unknown FMU(s): {', '.join(sorted(unknown))}; known: {', '.join(s.model for s in FMUS)}")
     tag = source_tag()
+    mode = accelerator_mode()
+    accelerated = mode.startswith("mypyc")
     built = []
     loaded = set(sys.modules)
     from mwip_cosim.build.documentation import git_provenance, write_documentation  # it imports this module
@@ -395,7 +399,10 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
         runtime = runtime_binaries(staging)
         for spec in specs:
             package = bundled_package(spec.model, tag)
-            shutil.copytree(source_dir(), staging / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+            shutil.copytree(
+                source_dir(), staging / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "*.pyd")
+            )
+            shared = compile_core(staging, package) if accelerated else []
             script = staging / f"{spec.model}_{tag}.py"
             script.write_text(ENTRY_SCRIPT.format(model=spec.model, package=package, module=spec.module))
             try:
@@ -403,7 +410,7 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
                     script,
                     out / f"{spec.model}.fmu",
                     spec.model,
-                    project_files=(staging / package,),
+                    project_files=(staging / package, *shared),
                     binaries=runtime,
                     needsExecutionTool=False,
                     canHandleVariableCommunicationStepSize=True,
@@ -412,7 +419,8 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
                 )
             finally:
                 # Forget what this build imported (not what a loaded FMU of the same tag had).
-                for name in [m for m in sys.modules if m not in loaded and (m == script.stem or m.startswith(package))]:
+                ours = (script.stem, *(p.name.split(".")[0] for p in shared))
+                for name in [m for m in sys.modules if m not in loaded and (m in ours or m.startswith(package))]:
                     del sys.modules[name]
                 if str(staging) in sys.path:
                     sys.path.remove(str(staging))
@@ -424,7 +432,7 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
                     f"{spec.model}: fmpy validate found {len(problems)} problem(s): " + "; ".join(problems)
                 )
             if not quiet:
-                print(f"built {path} (sources {package}), fmpy validate: no problems")
+                print(f"built {path} (sources {package}, compiled core: {mode}), fmpy validate: no problems")
             built.append(Path(path))
     return built
 

@@ -6,12 +6,19 @@ import ctypes
 import shutil
 from pathlib import Path
 
+from mwip_cosim.build.fmus import RUNTIME_FILE
 from mwip_cosim.master.errors import CosimError, LogRecord, fmi_logger, logged_errors, status_name
 
 #: fmi2GetReal, fmi2SetReal, fmi2GetBoolean: (component, value references, count, values) -> status.
 ARRAY_CALL = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
 #: fmi2DoStep: (component, current communication point, step size, no set FMU state prior) -> status.
 STEP_CALL = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+#: The same, called without releasing the GIL: for FMUs on this project's runtime, which runs the
+#: slave's Python in the calling thread and takes the GIL at once (two GIL hand-offs less per call).
+ARRAY_CALL_GIL_HELD = ctypes.PYFUNCTYPE(
+    ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p
+)
+STEP_CALL_GIL_HELD = ctypes.PYFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
 
 
 class Instance:
@@ -53,10 +60,13 @@ class Instance:
         fmi2GetReal, fmi2SetReal, fmi2GetBoolean, fmi2DoStep with fmpy's argument types; they
         return the status and raise nothing.
     raw_get_real, raw_set_real, raw_get_boolean : ctypes function
-        The same functions as :data:`ARRAY_CALL`: plain addresses as arrays, at no conversion
-        cost, so that the FMU reads and writes a result row directly.
+        The same functions as :data:`ARRAY_CALL` (:data:`ARRAY_CALL_GIL_HELD` on this project's
+        runtime): plain addresses as arrays, at no conversion cost, so that the FMU reads and writes a
+        result row directly.
     raw_do_step : ctypes function
-        fmi2DoStep as :data:`STEP_CALL`.
+        fmi2DoStep as :data:`STEP_CALL` (:data:`STEP_CALL_GIL_HELD`).
+    project_runtime : bool
+        The FMU's binary is this project's runtime (``resources/runtime.txt``).
     real_outputs, bool_outputs : list of fmpy.model_description.ScalarVariable
         The Real and the Boolean outputs, in model-description order.
     out_real_vr, out_bool_vr : ctypes array of c_uint
@@ -129,10 +139,16 @@ class Instance:
         self._exit_initialization_mode = dll.fmi2ExitInitializationMode
         # The same functions with plain address arguments, for the stepping loop: an int converts
         # to a pointer at no cost, so the FMU reads and writes the result rows directly.
-        self.raw_get_real = ARRAY_CALL(_address(dll.fmi2GetReal))
-        self.raw_set_real = ARRAY_CALL(_address(dll.fmi2SetReal))
-        self.raw_get_boolean = ARRAY_CALL(_address(dll.fmi2GetBoolean))
-        self.raw_do_step = STEP_CALL(_address(dll.fmi2DoStep))
+        # Any other FMU's functions release the GIL, so that its C code runs beside other Python threads.
+        #: True if the FMU's binary is this project's runtime (it reads ``resources/runtime.txt``).
+        self.project_runtime = (Path(self.unzipdir) / "resources" / RUNTIME_FILE).is_file()
+        array_call, step_call = (
+            (ARRAY_CALL_GIL_HELD, STEP_CALL_GIL_HELD) if self.project_runtime else (ARRAY_CALL, STEP_CALL)
+        )
+        self.raw_get_real = array_call(_address(dll.fmi2GetReal))
+        self.raw_set_real = array_call(_address(dll.fmi2SetReal))
+        self.raw_get_boolean = array_call(_address(dll.fmi2GetBoolean))
+        self.raw_do_step = step_call(_address(dll.fmi2DoStep))
         outputs = [v for v in self.md.modelVariables if v.causality == "output"]
         self.real_outputs = [v for v in outputs if v.type == "Real"]
         self.bool_outputs = [v for v in outputs if v.type == "Boolean"]

@@ -94,6 +94,8 @@ def bench_markdown(report: dict) -> str:
         "thread because in a worker thread an FMU error aborts the process (see the README).",
         _c_host_why(report),
     ]
+    lines += _split_markdown(report)
+    lines += _stepping_markdown(report)
     lines += _c_host_markdown(report)
     for key, label in (("horizon", "stop_time_s"), ("pairs", "pairs"), ("step", "step_s")):
         lines += ["", f"Scaling against {key}:", "", f"| {label} | wall [s] | per step [µs] |", "|---|---|---|"]
@@ -118,6 +120,60 @@ def bench_markdown(report: dict) -> str:
         lines += ["", "| verify profile | wall [s] |", "|---|---|"]
         lines += [f"| {p} | {s:.1f} |" for p, s in report["verification_wall_s"].items()]
     return "\n".join(lines) + "\n"
+
+
+def _split_markdown(report: dict) -> list[str]:
+    """The per-step cost of each master split into its layers (:mod:`mwip_cosim.studies.step_cost`)."""
+    rows = report["analysis"]["split_us_per_step"]
+
+    def cell(value: float | None) -> str:
+        return "—" if value is None else f"{value:.1f}"
+
+    return [
+        "",
+        "Where a step's time goes [µs per step], each layer the difference of two runs with and without it: "
+        "**math** the FMUs' core objects alone (their compiled core, where the FMU carries one for this Python), "
+        "**adapters** their Python slaves called directly minus the math, **bridge** the raw ctypes loop through "
+        "the FMUs' binaries minus the direct calls (ctypes, our runtime's C, the Python calls it makes), "
+        "**master** the whole master minus the raw loop. fmpy's SSP master and libcosim run the same FMUs; the "
+        "trivial FMUs have no math (pythonfmu's own accessors are their adapters).",
+        "",
+        "| master | math | adapters | bridge | master | total |",
+        "|---|---|---|---|---|---|",
+        *(
+            f"| {name} | {cell(r['math'])} | {cell(r['adapters'])} | {cell(r['bridge'])} | {cell(r['master'])} "
+            f"| {r['total']:.1f} |"
+            for name, r in rows.items()
+        ),
+    ]
+
+
+def _stepping_markdown(report: dict) -> list[str]:
+    """The stepping goal against another build, when it was measured (``bench --against``)."""
+    s = report.get("stepping")
+    if not s:
+        return []
+    lines = [
+        "",
+        f"`mwip-cosim simulate` as a whole process, {report['stop_time_s']:g} s at {report['step_s'] * 1e3:g} ms, "
+        f"this build and another side by side (alternating, median of {report['repeats']}): the time until the "
+        "result file is written, minus that of a 10-step run of the same process.",
+        "",
+        "| build | command | full run [s] | 10 steps [s] | stepping [s] | exit statuses |",
+        "|---|---|---|---|---|---|",
+    ]
+    for key in ("ours", "other"):
+        r = s[key]
+        statuses = ", ".join(sorted({str(x) for x in r["exit_statuses"]}))
+        lines.append(
+            f"| {key} | `{r['command']}` | {min(r['long_s']):.3f}–{max(r['long_s']):.3f} "
+            f"| {min(r['short_s']):.3f}–{max(r['short_s']):.3f} | {r['stepping_s']:.3f} | {statuses} |"
+        )
+    lines += [
+        "",
+        f"Speedup of the stepping: {s['speedup']:.2f}× (goal ≥ {s['goal']:g}×: {'met' if s['met'] else 'not met'}).",
+    ]
+    return lines
 
 
 def _c_host_why(report: dict) -> str:
@@ -210,12 +266,13 @@ def run_bench(
     progress: Callable[[str], None] | None = None,
     sweep_samples: int = 64,
     sweep_stop_time: float = 10.0,
+    against: tuple[str, str] | None = None,
 ) -> dict:
     """:func:`~mwip_cosim.studies.bench.measure_bench`, then write ``bench.json``, ``bench.md``, ``bench.png``.
 
     Parameters
     ----------
-    fmus_dir, repeats, stop_time, step, verify_profiles, progress, sweep_samples, sweep_stop_time
+    fmus_dir, repeats, stop_time, step, verify_profiles, progress, sweep_samples, sweep_stop_time, against
         As for :func:`~mwip_cosim.studies.bench.measure_bench`.
     out : str or pathlib.Path, optional
         Output directory.
@@ -227,7 +284,7 @@ def run_bench(
     """
     # The study measures, this module writes.
     report = measure_bench(
-        fmus_dir, repeats, stop_time, step, verify_profiles, progress, sweep_samples, sweep_stop_time
+        fmus_dir, repeats, stop_time, step, verify_profiles, progress, sweep_samples, sweep_stop_time, against
     ).to_json()
     write_bench(report, out)
     return report

@@ -64,6 +64,11 @@ typedef struct {
     PyObject* queue;   /* the slave's log queue (a list) */
     PyObject* methods[M_COUNT];
     PyObject* strings; /* what the last fmi2GetString returned, kept alive until the next one */
+    /* Per method, the value references of its last call as the tuple handed to the slave: a master
+     * asks for the same references at every step, and an immutable tuple can be handed again. */
+    PyObject* refs[M_COUNT];
+    fmi2ValueReference* refs_vr[M_COUNT];
+    size_t refs_n[M_COUNT];
     fmi2Real last_successful_time;
     int terminated;
 } Instance;
@@ -234,6 +239,11 @@ static void release_slave(Instance* in) {
     for (int i = 0; i < M_COUNT; i++) {
         if (in->methods[i]) py.Py_DecRef(in->methods[i]);
         in->methods[i] = NULL;
+        if (in->refs[i]) py.Py_DecRef(in->refs[i]);
+        free(in->refs_vr[i]);
+        in->refs[i] = NULL;
+        in->refs_vr[i] = NULL;
+        in->refs_n[i] = 0;
     }
     if (in->queue) py.Py_DecRef(in->queue);
     if (in->slave) py.Py_DecRef(in->slave);
@@ -344,16 +354,31 @@ static fmi2Status invoke(Instance* in, enum Method m, PyObject* a, PyObject* b, 
     return worst(status, drain(in));
 }
 
-static PyObject* vr_list(const fmi2ValueReference vr[], size_t n) {
-    PyObject* list = py.PyList_New((py_ssize_t)n);
-    for (size_t i = 0; list && i < n; i++) {
+/* The value references as a tuple of ints (a new reference): the one of the method's last call if
+ * they are the same, else a new one, which is kept for the next call. */
+static PyObject* vr_tuple(Instance* in, enum Method m, const fmi2ValueReference vr[], size_t n) {
+    if (in->refs[m] && in->refs_n[m] == n && (n == 0 || memcmp(in->refs_vr[m], vr, n * sizeof *vr) == 0)) {
+        py.Py_IncRef(in->refs[m]);
+        return in->refs[m];
+    }
+    PyObject* tuple = py.PyTuple_New((py_ssize_t)n);
+    for (size_t i = 0; tuple && i < n; i++) {
         PyObject* item = py.PyLong_FromUnsignedLong(vr[i]);
-        if (!item || py.PyList_SetItem(list, (py_ssize_t)i, item) < 0) {
-            py.Py_DecRef(list);
+        if (!item || py.PyTuple_SetItem(tuple, (py_ssize_t)i, item) < 0) {
+            py.Py_DecRef(tuple);
             return NULL;
         }
     }
-    return list;
+    fmi2ValueReference* copy = n ? malloc(n * sizeof *vr) : NULL;
+    if (!tuple || (n && !copy)) return tuple; /* not kept: built again next time */
+    if (n) memcpy(copy, vr, n * sizeof *vr);
+    if (in->refs[m]) py.Py_DecRef(in->refs[m]);
+    free(in->refs_vr[m]);
+    py.Py_IncRef(tuple);
+    in->refs[m] = tuple;
+    in->refs_vr[m] = copy;
+    in->refs_n[m] = n;
+    return tuple;
 }
 
 /* -- resources and instantiation -------------------------------------------------------------- */
@@ -637,7 +662,7 @@ static fmi2Status get_values(fmi2Component c, const fmi2ValueReference vr[], siz
     BEGIN_VALUES_CALL(call, out)
     PyGILState_STATE gil = python_enter();
     PyObject* result = NULL;
-    PyObject* refs = vr_list(vr, nvr);
+    PyObject* refs = vr_tuple(in, m, vr, nvr);
     fmi2Status status = refs ? invoke(in, m, refs, NULL, &result, 0) : report_exception(in, METHOD_NAMES[m]);
     if (result) {
         py_ssize_t n = py.PySequence_Size(result);
@@ -685,7 +710,7 @@ static fmi2Status set_values(fmi2Component c, const fmi2ValueReference vr[], siz
     BEGIN_VALUES_CALL(call, values)
     PyGILState_STATE gil = python_enter();
     fmi2Status status;
-    PyObject* refs = vr_list(vr, nvr);
+    PyObject* refs = vr_tuple(in, m, vr, nvr);
     PyObject* list = refs ? py.PyList_New((py_ssize_t)nvr) : NULL;
     for (size_t i = 0; list && i < nvr; i++) {
         PyObject* item;

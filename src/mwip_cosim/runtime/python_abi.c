@@ -339,7 +339,7 @@ typedef struct {
     int depth;                       /* long calls in progress, of every copy */
     struct sigaction saved;          /* the host's action, while a recorder is installed */
     volatile sig_atomic_t pending;   /* SIGINT came during the hold */
-    void* pinned;                    /* the installing copy, kept loaded while its recorder is */
+    void* pinned;                    /* the installing copy, kept loaded if it left while others were in */
 } SigintHold;
 
 #define SIGINT_CAPSULE "_mwip_fmi2_sigint"
@@ -386,18 +386,31 @@ static void hold_sigint(void) {
     recorder.sa_flags = SA_RESTART;
     hold->pending = 0;
     sigaction(SIGINT, &recorder, &hold->saved);
-    /* This copy's code is the action now: it must stay mapped until the host's is back, even if
-     * the host unloads this FMU while another FMU's call is still in progress. */
+    /* This copy's code is the action now. No pin yet: while this call is in progress, the host
+     * cannot unload this copy (release_sigint pins it if it leaves before the others). */
+}
+
+/* Keep this copy mapped (a reference of the dynamic loader), or NULL. */
+static void* pin_self(void) {
     Dl_info info;
-    hold->pinned = dladdr((void*)record_sigint, &info) && info.dli_fname
-                       ? dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD)
-                       : NULL;
+    return dladdr((void*)record_sigint, &info) && info.dli_fname ? dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD)
+                                                                : NULL;
 }
 
 /* Returns 1 if SIGINT came during the hold (to be raised once the GIL is released). */
 static int release_sigint(void) {
     SigintHold* hold = sigint_hold;
-    if (!hold || --hold->depth > 0) return 0;
+    if (!hold) return 0;
+    if (--hold->depth > 0) {
+        /* Other calls are still in, of this FMU or another: if this copy's recorder is the action,
+         * this copy must stay mapped until the last of them restores the host's action, even if the
+         * host unloads this FMU meanwhile. Only here, not at every call: the loader's lookups cost
+         * microseconds per doStep. */
+        struct sigaction current;
+        if (!hold->pinned && sigaction(SIGINT, NULL, &current) == 0 && current.sa_handler == record_sigint)
+            hold->pinned = pin_self();
+        return 0;
+    }
     sigaction(SIGINT, &hold->saved, NULL);
     int deliver = hold->pending;
     hold->pending = 0;

@@ -51,6 +51,7 @@ from mwip_cosim.scenario import (
     STATES,
     closed_loop_fmus,
 )
+from mwip_cosim.studies.step_cost import adapter_loop, core_loop, split
 
 #: The goals of the performance issues: (what, against, at most). ``what`` and ``against`` name
 #: measurements and the limit bounds the ratio of their medians; with ``against`` None, the limit is
@@ -493,6 +494,8 @@ class BenchReport:
         Wall time of ``mwip-cosim verify`` per profile [s].
     sweep_efficiency : dict
         :func:`mwip_cosim.studies.sweep.sweep_efficiency` (empty when not measured).
+    stepping : dict
+        :func:`stepping_against` another build (empty when not measured).
     """
 
     stop_time_s: float
@@ -506,6 +509,7 @@ class BenchReport:
     scaling: dict
     verification_wall_s: dict
     sweep_efficiency: dict
+    stepping: dict
 
     def analysis(self) -> dict:
         """The derived figures the report explains the goals with.
@@ -541,6 +545,7 @@ class BenchReport:
             "c_host_stock_exit_statuses": sorted(
                 {s for k in ("calls", "loop") for s in c[k]["stock"]["exit_statuses"] if s}
             ),
+            "split_us_per_step": split({name: r["us_per_step"] for name, r in res.items()}),
         }
 
     def to_json(self) -> dict:
@@ -563,6 +568,7 @@ def measure_bench(
     progress: Callable[[str], None] | None = None,
     sweep_samples: int = 64,
     sweep_stop_time: float = 10.0,
+    against: tuple[str, str] | None = None,
 ) -> BenchReport:
     """Measure every master on the same FMUs, then the scaling and (optionally) the verification profiles.
 
@@ -586,6 +592,9 @@ def measure_bench(
         Samples of the sweep's efficiency measurement (2 workers against 1; 0: not measured).
     sweep_stop_time : float, optional
         End time of each of those co-simulations [s].
+    against : tuple of str, optional
+        ``(cli, fmus)``: another build's ``mwip-cosim`` and FMUs, whose ``simulate`` process is timed
+        beside ours (:func:`stepping_against`).
 
     Returns
     -------
@@ -628,6 +637,23 @@ def measure_bench(
             ],
         )
         record("in-process loop, no FMI", lambda: _timed(lambda: simulate_inprocess(step, stop_time)))
+        # The layers of a step (mwip_cosim.studies.step_cost): the same loop with fewer layers.
+        record(
+            "Python slaves called directly, same FMUs",
+            lambda: adapter_loop(closed_loop_fmus(fmus_dir), tmp / "split", stop_time, step, CONTROLLER_OUTPUTS),
+        )
+        record(
+            "core objects, same FMUs",
+            lambda: core_loop(closed_loop_fmus(fmus_dir), tmp / "split", stop_time, step, CONTROLLER_OUTPUTS),
+        )
+        record(
+            "Python slaves called directly, trivial FMUs",
+            lambda: adapter_loop(trivial, tmp / "split-trivial", stop_time, step, CONTROLLER_OUTPUTS),
+        )
+        stepping = {}
+        if against is not None:
+            say(f"bench: mwip-cosim simulate of this build and of {against[0]}, side by side")
+            stepping = stepping_against(*against, fmus_dir, repeats, stop_time, step, tmp)
         c_host = c_host_bench(
             # The stock runtime's FMUs, for the C host's comparison only (this folder, never shipped).
             c_host_fmus(fmus_dir, tmp / "stock", trivial["plant"]),
@@ -697,8 +723,105 @@ def measure_bench(
         goals.append({"what": what, "against": against, key: value, "goal": limit, "met": value <= limit})
     wall_goal = {"goal_s": 1.0, "measured_s": ours, "met": ours <= 1.0}
     return BenchReport(
-        stop_time, step, n, repeats, results, goals, wall_goal, c_host, scaling, verification, efficiency
+        stop_time, step, n, repeats, results, goals, wall_goal, c_host, scaling, verification, efficiency, stepping
     )
+
+
+#: The stepping goal against another build of the project (issue 16: at least 2.5x faster than 6c2cb28).
+STEPPING_GOAL = 1 / 2.5
+
+#: Steps of the short run whose time is subtracted: the process's start, imports, setup and exit.
+SHORT_RUN_STEPS = 10
+
+
+def written_after(command: list[str], output: Path) -> tuple[float, int]:
+    """Seconds from starting ``command`` to the last write of its result file, and its exit status.
+
+    The last modification time of ``output``, not the exit: another build's process may abort at
+    exit (pythonfmu 0.7's runtime corrupts the heap in its library destructor) after its result is
+    written.
+
+    Parameters
+    ----------
+    command : list of str
+        The process, which writes ``output``.
+    output : pathlib.Path
+        Its result file (removed first).
+
+    Returns
+    -------
+    tuple of (float, int)
+        The seconds, and the exit status.
+
+    Raises
+    ------
+    RuntimeError
+        If the process wrote no result file.
+    """
+    output.unlink(missing_ok=True)
+    start = time.time_ns()
+    done = subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False)
+    if not output.is_file():
+        last = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        raise RuntimeError(f"{' '.join(command)} wrote no {output} (exit status {done.returncode}): {last}")
+    return (output.stat().st_mtime_ns - start) * 1e-9, done.returncode
+
+
+def stepping_against(
+    other_cli: str | Path,
+    other_fmus: str | Path,
+    fmus_dir: str | Path,
+    repeats: int,
+    stop_time: float,
+    step: float,
+    work: Path,
+) -> dict:
+    """``mwip-cosim simulate`` of this build and of another, side by side: the stepping of each process.
+
+    A process's stepping is its time to the result file for ``stop_time`` minus that for
+    :data:`SHORT_RUN_STEPS` steps (the start, imports, loading the FMUs, initialization and exit
+    cancel). The runs alternate between the two builds, ``repeats`` times; medians.
+
+    Parameters
+    ----------
+    other_cli : str or pathlib.Path
+        The other build's ``mwip-cosim`` executable (its own venv).
+    other_fmus : str or pathlib.Path
+        The FMUs built by the other build's own ``build_fmus.py``.
+    fmus_dir : str or pathlib.Path
+        This build's FMUs.
+    repeats : int
+        Runs per measurement.
+    stop_time, step : float
+        The scenario [s].
+    work : pathlib.Path
+        Directory for the result files.
+
+    Returns
+    -------
+    dict
+        ``ours`` and ``other``, each with ``stepping_s`` (median), ``long_s``, ``short_s`` (runs) and
+        ``exit_statuses``; ``speedup`` (other over ours), ``goal`` (the least speedup) and ``met``.
+    """
+    builds = {
+        "ours": ([sys.executable, "-m", "mwip_cosim.cli", "simulate"], Path(fmus_dir)),
+        "other": ([str(other_cli), "simulate"], Path(other_fmus)),
+    }
+    runs: dict[str, dict[str, list]] = {k: {"long_s": [], "short_s": [], "exit_statuses": []} for k in builds}
+    for _ in range(repeats):
+        for key, (cli, fmus) in builds.items():
+            for label, horizon in (("long_s", stop_time), ("short_s", SHORT_RUN_STEPS * step)):
+                out = work / f"{key}.csv"
+                args = ["--fmus", str(fmus), "--stop-time", repr(horizon), "--step", repr(step), "--output", str(out)]
+                seconds, status = written_after([*cli, *args], out)
+                runs[key][label].append(seconds)
+                runs[key]["exit_statuses"].append(status)
+    result: dict = {}
+    for key, r in runs.items():
+        stepping = statistics.median(r["long_s"]) - statistics.median(r["short_s"])
+        result[key] = {**r, "stepping_s": stepping, "command": " ".join(builds[key][0])}
+    speedup = result["other"]["stepping_s"] / result["ours"]["stepping_s"]
+    return result | {"speedup": speedup, "goal": 1 / STEPPING_GOAL, "met": speedup >= 1 / STEPPING_GOAL}
 
 
 def _timed(run: Callable[[], object]) -> float:

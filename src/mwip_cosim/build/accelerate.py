@@ -1,0 +1,163 @@
+"""The FMUs' compiled core: the same :mod:`mwip.core` modules, compiled by mypyc for the build interpreter.
+
+Each FMU bundles its copy of :mod:`mwip` as Python source (``mwip_<model>_<tag>/``). When this
+accelerator is on, the build compiles that copy's core modules (:data:`COMPILED_MODULES`) with
+mypyc, in place: beside ``model.py`` lies ``model.cpython-311-x86_64-linux-gnu.so``, and one shared
+library ``<hash>__mypyc...so`` at the top of ``resources/`` holds the compiled code of them all.
+Python's importer takes an extension module before the source of the same name only where the
+extension's suffix is one of its own (``importlib.machinery.EXTENSION_SUFFIXES``): the build
+interpreter's version, ABI and platform. Every other Python (another version, another platform
+of the cross-built runtimes) imports the ``.py`` files beside it, the same source. There is no
+second implementation: the compiled modules are compiled from the bundled files themselves, and
+``tests/test_accelerate.py`` shows the two bit-identical.
+
+mypyc names the shared library by a hash of the module names. The module names hold the FMU's
+model and source tag, so every FMU and build has its own library, and one compile per FMU per build.
+
+Floating point: mypyc turns the float arithmetic into C doubles, operation for operation. The C
+compiler is told not to contract ``a*b + c`` into a fused multiply-add (``-ffp-contract=off``),
+which would round once instead of twice and break the bit identity with CPython.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+from mwip_cosim.build.native import BuildError
+
+#: The modules of :mod:`mwip` compiled into the FMUs: the core, and the adapters' fast paths. The
+#: adapters' classes in :mod:`mwip.fmi` subclass pythonfmu's and stay Python; :mod:`mwip.core.validation`
+#: runs once, at initialization.
+COMPILED_MODULES = (
+    "core/params",
+    "core/surface",
+    "core/model",
+    "core/observer",
+    "core/control",
+    "core/components",
+    "fmi/fast",
+)
+
+#: Environment variable that switches the accelerator off (``0``): the FMUs bundle the sources only.
+ENVIRONMENT = "MWIP_COSIM_ACCELERATE"
+
+#: C flags of the compile: no fused multiply-add, so that the compiled arithmetic rounds as CPython's does.
+CFLAGS = "-ffp-contract=off"
+
+
+def mypyc_version() -> str | None:
+    """The mypy (mypyc) version that would compile the core, or None if it is not installed.
+
+    Returns
+    -------
+    str or None
+        E.g. ``"1.20.2"``.
+    """
+    if importlib.util.find_spec("mypyc") is None:
+        return None
+    from importlib.metadata import version
+
+    return version("mypy")
+
+
+def accelerator_mode() -> str:
+    """What the next build bundles: ``"mypyc <version> for <suffix>"``, or why the core stays pure Python.
+
+    Returns
+    -------
+    str
+        ``"mypyc 1.20.2 for .cpython-311-x86_64-linux-gnu.so"``, ``"off (MWIP_COSIM_ACCELERATE=0)"``
+        or ``"off (mypyc is not installed)"``.
+    """
+    if os.environ.get(ENVIRONMENT, "1") == "0":
+        return f"off ({ENVIRONMENT}=0)"
+    version = mypyc_version()
+    if version is None:
+        return "off (mypyc is not installed)"
+    return f"mypyc {version} for {extension_suffix()}"
+
+
+def extension_suffix() -> str:
+    """The file suffix of the build interpreter's extension modules (``.cpython-311-x86_64-linux-gnu.so``).
+
+    Returns
+    -------
+    str
+        The suffix.
+    """
+    return sysconfig.get_config_var("EXT_SUFFIX")
+
+
+def compile_core(staging: Path, package: str) -> list[Path]:
+    """Compile the core modules of the bundled copy ``staging/package`` in place with mypyc.
+
+    Parameters
+    ----------
+    staging : pathlib.Path
+        The build's staging directory; ``staging/package`` is the FMU's copy of :mod:`mwip`.
+    package : str
+        That copy's name, ``mwip_<model>_<tag>``.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files to bundle at the top of ``resources/`` beside the package: mypyc's shared library.
+        The per-module extensions are inside the package.
+
+    Raises
+    ------
+    BuildError
+        If mypyc or the C compiler fails; the message ends with mypyc's output.
+    """
+    before = set(staging.iterdir())
+    sources = [f"{package}/{name}.py" for name in COMPILED_MODULES]
+    # Its build directory (C sources, objects) is mypyc's own; only the extensions are kept.
+    env = {**os.environ, "CFLAGS": f"{os.environ.get('CFLAGS', '')} {CFLAGS}".strip(), "MYPY_CACHE_DIR": "build/.mypy"}
+    done = subprocess.run(
+        [sys.executable, "-m", "mypyc", *sources],
+        cwd=staging,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    shutil.rmtree(staging / "build", ignore_errors=True)
+    if done.returncode != 0:
+        output = (done.stdout + done.stderr).strip().splitlines()
+        raise BuildError(f"{package}: mypyc failed ({done.returncode}): " + " | ".join(output[-8:]))
+    suffix = extension_suffix()
+    missing = [name for name in COMPILED_MODULES if not (staging / package / f"{name}{suffix}").is_file()]
+    shared = [p for p in set(staging.iterdir()) - before if p.name.endswith(suffix)]
+    if missing or len(shared) != 1:
+        raise BuildError(f"{package}: mypyc left no extension for {missing or 'its shared library'}")
+    return shared
+
+
+def bundled_accelerator(names: list[str]) -> str:
+    """What an FMU's Python runs, from the names of its members: for its build's Python, the other ones.
+
+    Parameters
+    ----------
+    names : list of str
+        The FMU's member names (``zipfile.ZipFile.namelist``).
+
+    Returns
+    -------
+    str
+        One sentence for the FMU's page.
+    """
+    suffixes = sorted(
+        {n.split("/core/components", 1)[1] for n in names if "/core/components." in n and not n.endswith(".py")}
+    )
+    if not suffixes:
+        return "pure Python: the bundled sources of mwip.core, for every Python"
+    return (
+        f"mypyc-compiled mwip.core for the Python whose extensions end in {', '.join(suffixes)} (the build's); "
+        "every other Python runs the bundled sources of the same modules"
+    )
