@@ -30,6 +30,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from mwip_cosim.build.accelerate import ENVIRONMENT as ACCELERATE_ENVIRONMENT
+
 #: Default profile of the mutation run: fewer examples than ``ci``, so that it fits in minutes.
 MUTATION_PROFILE = "quick"
 
@@ -224,6 +226,10 @@ def _environment(src: Path) -> dict[str, str]:
     env["PYTHONPATH"] = os.pathsep.join(p for p in parts if p)
     env["PYTHONDONTWRITEBYTECODE"] = "1"
     env.pop("MWIP_VERIFY_PROFILE", None)
+    # The baseline's and the mutants' FMUs bundle the sources uncompiled: the compiled core is the
+    # same sources compiled (tests/test_accelerate.py shows the two bit-identical), and compiling
+    # the FMUs of every mutant would cost half a minute each.
+    env[ACCELERATE_ENVIRONMENT] = "0"
     return env
 
 

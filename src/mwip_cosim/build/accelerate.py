@@ -27,6 +27,7 @@ import shutil
 import subprocess
 import sys
 import sysconfig
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from mwip_cosim.build.native import BuildError
@@ -72,15 +73,27 @@ def accelerator_mode() -> str:
     Returns
     -------
     str
-        ``"mypyc 1.20.2 for .cpython-311-x86_64-linux-gnu.so"``, ``"off (MWIP_COSIM_ACCELERATE=0)"``
-        or ``"off (mypyc is not installed)"``.
+        ``"mypyc 1.20.2 for .cpython-311-x86_64-linux-gnu.so (-O1 -ffp-contract=off)"``,
+        ``"off (MWIP_COSIM_ACCELERATE=0)"`` or ``"off (mypyc is not installed)"``. It is part of the
+        FMUs' source tag: FMUs compiled otherwise have other package names.
     """
     if os.environ.get(ENVIRONMENT, "1") == "0":
         return f"off ({ENVIRONMENT}=0)"
     version = mypyc_version()
     if version is None:
         return "off (mypyc is not installed)"
-    return f"mypyc {version} for {extension_suffix()}"
+    return f"mypyc {version} for {extension_suffix()} ({' '.join(compile_flags())})"
+
+
+def compile_flags() -> tuple[str, str]:
+    """The optimisation level mypyc gives the C compiler and the flags added to it.
+
+    Returns
+    -------
+    tuple of str
+        ``("-O1", CFLAGS)`` by default; ``MYPYC_OPT_LEVEL`` sets the level.
+    """
+    return (f"-O{os.environ.get('MYPYC_OPT_LEVEL', '1')}", CFLAGS)
 
 
 def extension_suffix() -> str:
@@ -118,7 +131,14 @@ def compile_core(staging: Path, package: str) -> list[Path]:
     before = set(staging.iterdir())
     sources = [f"{package}/{name}.py" for name in COMPILED_MODULES]
     # Its build directory (C sources, objects) is mypyc's own; only the extensions are kept.
-    env = {**os.environ, "CFLAGS": f"{os.environ.get('CFLAGS', '')} {CFLAGS}".strip(), "MYPY_CACHE_DIR": "build/.mypy"}
+    env = {
+        **os.environ,
+        "CFLAGS": f"{os.environ.get('CFLAGS', '')} {compile_flags()[1]}".strip(),
+        "MYPY_CACHE_DIR": "build/.mypy",
+        # The generated C calls the C API: gcc -O1 runs it as fast as -O3 here, in two thirds of the compile.
+        "MYPYC_OPT_LEVEL": compile_flags()[0][2:],
+        "MYPYC_DEBUG_LEVEL": os.environ.get("MYPYC_DEBUG_LEVEL", "0"),
+    }
     done = subprocess.run(
         [sys.executable, "-m", "mypyc", *sources],
         cwd=staging,
@@ -161,3 +181,26 @@ def bundled_accelerator(names: list[str]) -> str:
         f"mypyc-compiled mwip.core for the Python whose extensions end in {', '.join(suffixes)} (the build's); "
         "every other Python runs the bundled sources of the same modules"
     )
+
+
+def compile_cores(stages: list[tuple[Path, str]]) -> list[list[Path]]:
+    """:func:`compile_core` of several FMUs' copies at once, one compile per core of the machine.
+
+    Parameters
+    ----------
+    stages : list of (pathlib.Path, str)
+        Per FMU, its staging folder and its package's name (``staging/package``); each folder its own,
+        since a compile writes in it.
+
+    Returns
+    -------
+    list of list of pathlib.Path
+        Per FMU, :func:`compile_core`'s shared library.
+
+    Raises
+    ------
+    BuildError
+        The first compile that failed.
+    """
+    with ThreadPoolExecutor(max_workers=max(1, min(len(stages), os.cpu_count() or 1))) as pool:
+        return list(pool.map(lambda stage: compile_core(*stage), stages))

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import mwip
-from mwip_cosim.build.accelerate import accelerator_mode, compile_core
+from mwip_cosim.build.accelerate import accelerator_mode, compile_cores
 from mwip_cosim.build.native import (
     LIBRARY_EXTENSIONS,
     RUNTIME_HEADERS,
@@ -397,20 +397,21 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
         from mwip_cosim.build.cross import runtime_binaries  # cross imports this module
 
         runtime = runtime_binaries(staging)
-        for spec in specs:
-            package = bundled_package(spec.model, tag)
-            shutil.copytree(
-                source_dir(), staging / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "*.pyd")
-            )
-            shared = compile_core(staging, package) if accelerated else []
-            script = staging / f"{spec.model}_{tag}.py"
+        # Each FMU's copy of the sources in a folder of its own, where its core is compiled (all at once).
+        stages = [(staging / spec.model, bundled_package(spec.model, tag)) for spec in specs]
+        for stage, package in stages:
+            ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "*.pyd")
+            shutil.copytree(source_dir(), stage / package, ignore=ignore)
+        libraries = compile_cores(stages) if accelerated else [[] for _ in stages]
+        for spec, (stage, package), shared in zip(specs, stages, libraries):
+            script = stage / f"{spec.model}_{tag}.py"
             script.write_text(ENTRY_SCRIPT.format(model=spec.model, package=package, module=spec.module))
             try:
                 path = build_python_fmu(
                     script,
                     out / f"{spec.model}.fmu",
                     spec.model,
-                    project_files=(staging / package, *shared),
+                    project_files=(stage / package, *shared),
                     binaries=runtime,
                     needsExecutionTool=False,
                     canHandleVariableCommunicationStepSize=True,
@@ -422,8 +423,8 @@ def build_fmus(out: str | Path = DEFAULT_OUT, models: list[str] | None = None, q
                 ours = (script.stem, *(p.name.split(".")[0] for p in shared))
                 for name in [m for m in sys.modules if m not in loaded and (m in ours or m.startswith(package))]:
                     del sys.modules[name]
-                if str(staging) in sys.path:
-                    sys.path.remove(str(staging))
+                if str(stage) in sys.path:
+                    sys.path.remove(str(stage))
             # Every FMU carries its page; "not verified" until `build --verified` embeds current verdicts.
             write_documentation(Path(path), None, git=git)
             problems = validate(path) + default_problems(Path(path))
