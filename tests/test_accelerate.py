@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import subprocess
 import sys
 import zipfile
 from pathlib import Path
@@ -242,3 +243,19 @@ def test_the_identity_check_sees_fused_arithmetic(fmus, pure_fmus, tmp_path, mon
     build_fmus(fused, quiet=True)
     assert _same_runs(fused, pure_fmus) != []
     assert np.isfinite(simulate_closed_loop(fused, "tsmc-ndo", stop_time=1.0).data).all()
+
+
+def test_without_mypyc_the_fmus_bundle_the_sources_and_say_so(tmp_path):
+    """No mypyc in the build's Python: the build says so and the FMU runs its sources, under another tag."""
+    code = (
+        "import sys; sys.modules['mypyc'] = None; from mwip_cosim.build import main; "
+        f"sys.exit(main(['--out', {str(tmp_path)!r}, '--model', 'MwipPlant']))"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert "compiled core: off (mypyc is not installed)" in p.stdout
+    with zipfile.ZipFile(tmp_path / "MwipPlant.fmu") as zf:
+        names = zf.namelist()
+        page = zf.read("documentation/index.html").decode()
+    assert not [n for n in names if n.endswith(SUFFIX)]
+    assert "pure Python: the bundled sources of mwip.core, for every Python" in page

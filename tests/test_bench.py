@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -16,7 +18,10 @@ from mwip_cosim.studies.bench import (
     c_host_bench,
     c_host_fmus,
     run_c_host,
+    stepping_against,
+    written_after,
 )
+from mwip_cosim.studies.step_cost import LAYERS
 
 pytestmark = pytest.mark.integration
 
@@ -44,6 +49,9 @@ def test_bench_measures_every_master_and_writes_its_report(fmus, tmp_path):
         "in-process loop, no FMI",
         "C host loop, our runtime",
         "C host loop, stock runtime preloaded",
+        "Python slaves called directly, same FMUs",
+        "core objects, same FMUs",
+        "Python slaves called directly, trivial FMUs",
     }
     assert all(r["median_s"] > 0 for r in report["results"].values())
     assert [g["against"] for g in report["goals"]] == [g[1] for g in GOALS]
@@ -61,6 +69,36 @@ def test_bench_measures_every_master_and_writes_its_report(fmus, tmp_path):
     assert "| fmi2GetReal of 4 |" in md and "| stock runtime preloaded |" in md
     assert "The sweep's parallel efficiency: 4 samples of 0.5 s" in md
     assert (tmp_path / "bench.png").stat().st_size > 10_000
+    # The split: every master's layers add up to its total; the trivial FMUs have no math.
+    split = report["analysis"]["split_us_per_step"]
+    assert set(split) >= {"mwip-cosim", "fmpy simulate_ssp", "libcosim", "raw ctypes loop, trivial FMUs"}
+    for name, row in split.items():
+        layers = [row[k] for k in LAYERS if row[k] is not None]
+        assert sum(layers) == pytest.approx(row["total"], rel=1e-9), name
+    assert split["raw ctypes loop, trivial FMUs"]["math"] is None
+    assert split["mwip-cosim"]["math"] > 0 and split["mwip-cosim"]["adapters"] > 0
+    assert "| master | math | adapters | bridge | master | total |" in md
+    # The integrator study, short: both rules near the fine run, the FMU's own plant step timed.
+    study = report["integrator"]
+    assert study["RK4"]["max_abs_dtheta_b"] < study["RK3"]["max_abs_dtheta_b"] < 1e-6
+    assert study["fmu_rk4_us_per_plant_step"] > 0 and math.isfinite(study["rk3_saving_us_in_fmu"])
+    assert "| RK3 |" in md and "Kutta's RK3" in md
+    assert report["stepping"] == {} and "Speedup of the stepping" not in md
+
+
+def test_stepping_against_another_build_times_both_processes(fmus, tmp_path):
+    """Our own CLI as the 'other' build: both rows measured from the result file, the ratio near 1."""
+    cli = Path(sys.executable).with_name("mwip-cosim")
+    result = stepping_against(cli, fmus, fmus, 1, 0.2, 1e-3, tmp_path)
+    for key in ("ours", "other"):
+        assert result[key]["exit_statuses"] == [0, 0]
+        assert result[key]["long_s"][0] > result[key]["short_s"][0] > 0
+    assert 0.2 < result["speedup"] < 5 and result["goal"] == 2.5
+
+
+def test_a_process_that_writes_no_result_file_is_an_error(tmp_path):
+    with pytest.raises(RuntimeError, match="wrote no"):
+        written_after([sys.executable, "-c", "import sys; sys.exit(3)"], tmp_path / "none.csv")
 
 
 def test_c_host_late_errors_of_both_runtimes_agree(fmus, tmp_path):

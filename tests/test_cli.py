@@ -192,3 +192,17 @@ def test_export_fmu_errors_are_one_line(fmus, tmp_path, args, code, text):
     if code == 1:
         assert len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert not list(tmp_path.glob("*.fmu"))
+
+
+@pytest.mark.parametrize(
+    ("against", "text"),
+    [
+        (("no-such-mwip-cosim", "."), "--against no-such-mwip-cosim: no such executable"),
+        ((sys.executable, "."), "no MwipPlant.fmu there"),
+    ],
+)
+def test_bench_against_a_build_that_is_not_there_is_one_line(fmus, tmp_path, against, text):
+    """`bench --against CLI FMUS` checks both before any measurement."""
+    p = run("bench", "--fmus", str(fmus), "--out", str(tmp_path), "-q", "--against", *against, cwd=tmp_path)
+    assert p.returncode != 0
+    assert text in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr

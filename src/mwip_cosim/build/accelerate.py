@@ -21,7 +21,6 @@ which would round once instead of twice and break the bit identity with CPython.
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import shutil
 import subprocess
@@ -60,7 +59,9 @@ def mypyc_version() -> str | None:
     str or None
         E.g. ``"1.20.2"``.
     """
-    if importlib.util.find_spec("mypyc") is None:
+    try:
+        import mypyc  # noqa: F401 - only whether it imports
+    except ImportError:
         return None
     from importlib.metadata import version
 

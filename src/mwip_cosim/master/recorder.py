@@ -9,6 +9,7 @@ from typing import IO
 
 import numpy as np
 
+from mwip_cosim.csvstream import format_rows
 from mwip_cosim.files import atomic_write
 from mwip_cosim.master.errors import LogRecord
 from mwip_cosim.master.instance import Instance
@@ -86,7 +87,7 @@ def write_csv(path: str | Path, names: Sequence[str], data: np.ndarray) -> Path:
 
     def write(f: IO[str]) -> None:
         f.write(",".join(names) + "\n")
-        np.savetxt(f, data, delimiter=",", fmt="%.17g")
+        f.write(format_rows(data.tolist(), len(names)))
 
     return atomic_write(path, write)
 
@@ -222,9 +223,26 @@ class Recorder:
         CosimResult
             The trajectory.
         """
-        reals, flags = self.reals[:rows], self.flags[:rows]
-        reals[:, 0] = t0 + h * np.arange(rows)
-        data = np.empty((rows, len(self._layout)))
+        return CosimResult(self.names, self.units, self.rows(0, rows, t0, h), completed, message, log, wall_time)
+
+    def rows(self, first: int, end: int, t0: float, h: float) -> np.ndarray:
+        """Rows ``first`` to ``end - 1`` in the result's columns, with the time ``t0 + k h``.
+
+        Parameters
+        ----------
+        first, end : int
+            The rows.
+        t0, h : float
+            Start time and communication step [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(end - first, columns)``, float64.
+        """
+        reals, flags = self.reals[first:end], self.flags[first:end]
+        reals[:, 0] = t0 + h * np.arange(first, end)
+        data = np.empty((end - first, len(self._layout)))
         for j, (real, i) in enumerate(self._layout):
             data[:, j] = reals[:, i] if real else flags[:, i] != 0
-        return CosimResult(self.names, self.units, data, completed, message, log, wall_time)
+        return data

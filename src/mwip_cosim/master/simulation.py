@@ -16,11 +16,15 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
 
+from mwip_cosim.csvstream import CsvStream
 from mwip_cosim.master.algorithms import ALGORITHMS, Transfer, exchange, exchange_order, plan_exchange
 from mwip_cosim.master.errors import CosimError, LogRecord
 from mwip_cosim.master.instance import Instance
 from mwip_cosim.master.recorder import CosimResult, Recorder
 from mwip_cosim.master.system import Connection, Link, System
+
+#: Most rows the CSV helper is handed at once (a pipe's worth; more often for short runs).
+ROWS_PER_CHUNK = 512
 
 
 def simulate(
@@ -57,7 +61,9 @@ def simulate(
     progress : callable, optional
         Called with the fraction done (0 to 1) about a hundred times.
     output : str or pathlib.Path, optional
-        CSV file to write, atomically, also when the run stops early.
+        CSV file to write, atomically, also when the run stops early. A helper process
+        (:class:`~mwip_cosim.csvstream.CsvStream`) formats the rows on another core as they are
+        recorded; without it, or if it fails, they are written here, the same bytes.
     logging_on : bool, optional
         Ask the FMUs to log (``loggingOn`` of fmi2Instantiate).
 
@@ -88,15 +94,25 @@ def simulate(
     try:
         links = system.links(instances)
         order = exchange_order(instances, links) if algorithm == "gauss-seidel" else list(instances)
-        result = _run(
-            instances, links, order, algorithm, start_time, step_size, n_steps, parameters or {}, progress, log
+        result, stream = _run(
+            instances, links, order, algorithm, start_time, step_size, n_steps, parameters or {}, progress, log, output
         )
     finally:
         for inst in instances.values():
             inst.free()
-    if output is not None:
-        result.write_csv(output)
+    if output is not None and (stream is None or stream.finish() is None):
+        result.write_csv(output)  # no helper, or it failed: the same bytes, written here
     return result
+
+
+def _open_stream(output: str | Path | None, names: list[str]) -> CsvStream | None:
+    """The helper that writes ``output`` while the run steps, or None (no output, or it cannot start)."""
+    if output is None:
+        return None
+    try:
+        return CsvStream(output, names)
+    except OSError:
+        return None
 
 
 class _Outcome(NamedTuple):
@@ -119,12 +135,31 @@ def _run(
     parameters: Mapping[str, object],
     progress: Callable[[float], None] | None,
     log: list[LogRecord],
-) -> CosimResult:
+    output: str | Path | None,
+) -> tuple[CosimResult, CsvStream | None]:
+    """Plan, initialize and step; the rows go to the CSV helper as they are recorded (it finishes later)."""
     recorder = Recorder(instances, n_steps + 1)
-    transfers = plan_exchange(instances, links, order, algorithm, recorder)
-    _initialize(instances, parameters, t0, t0 + n_steps * h, transfers, recorder.base)
-    outcome = _step_loop([instances[name] for name in order], transfers, recorder, t0, h, n_steps, progress)
-    return recorder.result(outcome.rows, t0, h, outcome.completed, outcome.message, log, outcome.wall_time)
+    stream = _open_stream(output, recorder.names)
+    sent = 0
+
+    def rows_done(rows: int) -> None:
+        nonlocal sent
+        stream.feed(recorder.rows(sent, rows, t0, h))
+        sent = rows
+
+    try:
+        transfers = plan_exchange(instances, links, order, algorithm, recorder)
+        _initialize(instances, parameters, t0, t0 + n_steps * h, transfers, recorder.base)
+        ordered = [instances[name] for name in order]
+        outcome = _step_loop(ordered, transfers, recorder, t0, h, n_steps, progress, stream and rows_done)
+        if stream is not None:
+            rows_done(outcome.rows)
+    except BaseException:
+        if stream is not None:
+            stream.abort()
+        raise
+    result = recorder.result(outcome.rows, t0, h, outcome.completed, outcome.message, log, outcome.wall_time)
+    return result, stream
 
 
 def _initialize(
@@ -162,15 +197,18 @@ def _step_loop(
     h: float,
     n_steps: int,
     progress: Callable[[float], None] | None,
+    rows_done: Callable[[int], None] | None = None,
 ) -> _Outcome:
     """Step every instance over ``[t_k, t_k + h)``, then exchange into row ``k + 1``.
 
-    Errors from here on stop the run and keep the rows recorded whole.
+    Errors from here on stop the run and keep the rows recorded whole. ``rows_done`` gets the
+    number of rows recorded whole every :data:`ROWS_PER_CHUNK` steps or more often.
     """
     message, completed, done = "", True, 1
     steppers = [(inst.raw_do_step, inst.component, inst) for inst in ordered]
     base, stride = recorder.base, recorder.stride
     every = max(1, n_steps // 100)
+    chunk = min(every, ROWS_PER_CHUNK)
     wall = time.perf_counter()
     with _deferred_sigint() as interrupted:
         try:
@@ -184,8 +222,11 @@ def _step_loop(
                         inst.check(status, "fmi2DoStep", t)
                 exchange(transfers, base + (k + 1) * stride, t0 + (k + 1) * h)
                 done = k + 2
-                if progress is not None and (k + 1) % every == 0:
-                    progress((k + 1) / n_steps)
+                if (k + 1) % chunk == 0:
+                    if rows_done is not None:
+                        rows_done(done)
+                    if progress is not None and (k + 1) % every == 0:
+                        progress((k + 1) / n_steps)
         except CosimError as exc:
             completed, message = False, str(exc)
         except KeyboardInterrupt:

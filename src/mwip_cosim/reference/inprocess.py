@@ -28,6 +28,7 @@ def simulate_inprocess(
     gains: TsmcNdoGains = TSMC_NDO_GAINS,
     max_substep: float = 1e-3,
     start_time: float = 0.0,
+    plant_model: type[PlantModel] = PlantModel,
     **changes: object,
 ) -> np.ndarray:
     """Step the plant and the TSMC-NDO in-process with sample-and-hold coupling.
@@ -47,6 +48,9 @@ def simulate_inprocess(
         The plant's largest RK4 substep [s].
     start_time : float, optional
         Start time [s].
+    plant_model : type, optional
+        The plant's class: :class:`~mwip.core.components.PlantModel`, or a study's variant of it
+        (:class:`~mwip_cosim.studies.integrator.Rk3Plant`).
     **changes
         Fields of ``scenario`` to replace, e.g. ``plant=NOMINAL`` (see :func:`dataclasses.replace`).
 
@@ -57,7 +61,7 @@ def simulate_inprocess(
     """
     s = replace(scenario, **changes)
     n = round((stop_time - start_time) / step)
-    model = PlantModel(s.plant, s.initial_state, s.disturbance, max_substep)
+    model = plant_model(s.plant, s.initial_state, s.disturbance, max_substep)
     controller = TsmcNdoController(s.nominal, gains, start_time=start_time, inputs=s.initial_state)
     out = np.empty((n + 1, len(COLUMNS)))
     for k in range(n + 1):

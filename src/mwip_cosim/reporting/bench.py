@@ -96,6 +96,7 @@ def bench_markdown(report: dict) -> str:
     ]
     lines += _split_markdown(report)
     lines += _stepping_markdown(report)
+    lines += _integrator_markdown(report)
     lines += _c_host_markdown(report)
     for key, label in (("horizon", "stop_time_s"), ("pairs", "pairs"), ("step", "step_s")):
         lines += ["", f"Scaling against {key}:", "", f"| {label} | wall [s] | per step [µs] |", "|---|---|---|"]
@@ -172,6 +173,40 @@ def _stepping_markdown(report: dict) -> list[str]:
     lines += [
         "",
         f"Speedup of the stepping: {s['speedup']:.2f}× (goal ≥ {s['goal']:g}×: {'met' if s['met'] else 'not met'}).",
+    ]
+    return lines
+
+
+def _integrator_markdown(report: dict) -> list[str]:
+    """The integrator study (:mod:`mwip_cosim.studies.integrator`): RK4 and RK3 against a fine reference."""
+    r = report.get("integrator")
+    if not r:
+        return []
+    ours = report["analysis"]["split_us_per_step"]["mwip-cosim"]["total"]
+    saving = r["rk3_saving_us_in_fmu"]
+    lines = [
+        "",
+        f"The plant's integrator: the paper's loop in-process ({r['stop_time_s']:g} s at {r['step_s'] * 1e3:g} ms, "
+        f"substeps of {r['fmu_substep_s'] * 1e3:g} ms) with RK4 (the FMU's) and Kutta's RK3, against RK4 in "
+        f"substeps of {r['fine_substep_s'] * 1e6:g} µs on the same sample-and-hold (late max abs theta_b "
+        f"{r['fine']['late_max_abs_theta_b']:.6e} rad).",
+        "",
+        "| rule | late max abs theta_b [rad] | against fine | max abs Δtheta_b [rad] | max abs Δtheta_w [rad] "
+        "| Δtheta_w(end) [rad] | plant step, plain Python [µs] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for rule in ("RK4", "RK3"):
+        x = r[rule]
+        lines.append(
+            f"| {rule} | {x['late_max_abs_theta_b']:.9e} | {x['late_relative_to_fine']:+.1e} "
+            f"| {x['max_abs_dtheta_b']:.1e} | {x['max_abs_dtheta_w']:.1e} | {x['theta_w_end_minus_fine']:+.1e} "
+            f"| {x['us_per_plant_step']:.2f} |"
+        )
+    lines += [
+        "",
+        f"RK3 costs {r['rk3_over_rk4_cost']:.2f}× RK4's plant step in plain Python. The plant FMU's own RK4 step "
+        f"(its compiled core) costs {r['fmu_rk4_us_per_plant_step']:.2f} µs: RK3 would save about {saving:.2f} µs "
+        f"of the {ours:.1f} µs of a step of our master ({saving / ours:.1%}).",
     ]
     return lines
 

@@ -51,7 +51,8 @@ from mwip_cosim.scenario import (
     STATES,
     closed_loop_fmus,
 )
-from mwip_cosim.studies.step_cost import adapter_loop, core_loop, split
+from mwip_cosim.studies.integrator import integrator_study
+from mwip_cosim.studies.step_cost import adapter_loop, core_loop, fmu_core, split
 
 #: The goals of the performance issues: (what, against, at most). ``what`` and ``against`` name
 #: measurements and the limit bounds the ratio of their medians; with ``against`` None, the limit is
@@ -496,6 +497,8 @@ class BenchReport:
         :func:`mwip_cosim.studies.sweep.sweep_efficiency` (empty when not measured).
     stepping : dict
         :func:`stepping_against` another build (empty when not measured).
+    integrator : dict
+        :func:`mwip_cosim.studies.integrator.integrator_study`, with the plant FMU's own RK4 step timed.
     """
 
     stop_time_s: float
@@ -510,6 +513,7 @@ class BenchReport:
     verification_wall_s: dict
     sweep_efficiency: dict
     stepping: dict
+    integrator: dict
 
     def analysis(self) -> dict:
         """The derived figures the report explains the goals with.
@@ -650,6 +654,9 @@ def measure_bench(
             "Python slaves called directly, trivial FMUs",
             lambda: adapter_loop(trivial, tmp / "split-trivial", stop_time, step, CONTROLLER_OUTPUTS),
         )
+        say("bench: the plant's integrator, RK4 and RK3 against a fine reference")
+        plant_core = fmu_core(closed_loop_fmus(fmus_dir)["plant"], tmp / "integrator")
+        integrator = integrator_study(stop_time, step, fmu_plant=plant_core)
         stepping = {}
         if against is not None:
             say(f"bench: mwip-cosim simulate of this build and of {against[0]}, side by side")
@@ -723,7 +730,19 @@ def measure_bench(
         goals.append({"what": what, "against": against, key: value, "goal": limit, "met": value <= limit})
     wall_goal = {"goal_s": 1.0, "measured_s": ours, "met": ours <= 1.0}
     return BenchReport(
-        stop_time, step, n, repeats, results, goals, wall_goal, c_host, scaling, verification, efficiency, stepping
+        stop_time,
+        step,
+        n,
+        repeats,
+        results,
+        goals,
+        wall_goal,
+        c_host,
+        scaling,
+        verification,
+        efficiency,
+        stepping,
+        integrator,
     )
 
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import importlib
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -153,6 +154,34 @@ def core_loop(fmus: dict[str, Path], workdir: Path, stop_time: float, step: floa
         cc.set_inputs(positions, list(x[:4]))
         u = cc.outputs()[0]
     return time.perf_counter() - wall
+
+
+def fmu_core(fmu: Path, workdir: Path) -> Callable[[], Any]:
+    """A factory of fresh core objects of an FMU: each from a new slave loaded here and initialized.
+
+    Parameters
+    ----------
+    fmu : pathlib.Path
+        One of our FMUs.
+    workdir : pathlib.Path
+        Where it is unpacked.
+
+    Returns
+    -------
+    callable
+        Returns the core object (:mod:`mwip.core.components`) of a new slave after initialization: the
+        FMU's own code, compiled where the FMU carries the compiled core for this Python.
+    """
+    load_slave(fmu, workdir, "probe")  # unpacked and imported once
+
+    def make() -> Any:
+        slave = load_slave(fmu, workdir, "core")
+        slave.setup_experiment(0.0, None, None)
+        slave.enter_initialization_mode()
+        slave.exit_initialization_mode()
+        return slave.core
+
+    return make
 
 
 def split(us_per_step: dict[str, float]) -> dict[str, dict[str, float | None]]:
