@@ -65,15 +65,27 @@ def test_every_fmu_carries_the_compiled_core_and_its_sources(fmus):
     assert len(libraries) == 4  # one compile per FMU: no two FMUs share a library name
 
 
+RUN_AND_REPORT = """
+import sys
+from mwip_cosim.scenario import simulate_closed_loop
+result = simulate_closed_loop(sys.argv[1], "tsmc-ndo", stop_time=0.01)
+assert result.completed, result.message
+for name in sys.argv[2:]:
+    print(sys.modules[name].__file__)
+"""
+
+
 def test_the_fmus_run_the_compiled_core(fmus):
-    """After a run through the FMUs' binaries, their core modules in this process are the compiled ones."""
-    result = simulate_closed_loop(fmus, "tsmc-ndo", stop_time=0.01)
-    assert result.completed, result.message
-    for model in ("MwipPlant", "TsmcNdoController"):
-        package = _package(fmus / f"{model}.fmu")
-        for module in COMPILED_MODULES:
-            loaded = sys.modules[f"{package}.{module.replace('/', '.')}"]
-            assert loaded.__file__.endswith(SUFFIX), loaded.__file__
+    """After a run through the FMUs' binaries (in a process of its own), the core modules loaded are compiled."""
+    names = [
+        f"{_package(fmus / f'{model}.fmu')}.{module.replace('/', '.')}"
+        for model in ("MwipPlant", "TsmcNdoController")
+        for module in COMPILED_MODULES
+    ]
+    p = subprocess.run([sys.executable, "-c", RUN_AND_REPORT, str(fmus), *names], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr[-3000:]
+    files = p.stdout.split()
+    assert len(files) == len(names) and all(f.endswith(SUFFIX) for f in files), files
 
 
 @pytest.fixture(scope="module")

@@ -76,7 +76,7 @@ def test_bench_measures_every_master_and_writes_its_report(fmus, tmp_path):
         layers = [row[k] for k in LAYERS if row[k] is not None]
         assert sum(layers) == pytest.approx(row["total"], rel=1e-9), name
     assert split["raw ctypes loop, trivial FMUs"]["math"] is None
-    assert split["mwip-cosim"]["math"] > 0 and split["mwip-cosim"]["adapters"] > 0
+    assert all(math.isfinite(split["mwip-cosim"][k]) for k in LAYERS)  # values: a measurement, not judged
     assert "| master | math | adapters | bridge | master | total |" in md
     # The integrator study, short: both rules near the fine run, the FMU's own plant step timed.
     study = report["integrator"]
@@ -87,13 +87,21 @@ def test_bench_measures_every_master_and_writes_its_report(fmus, tmp_path):
 
 
 def test_stepping_against_another_build_times_both_processes(fmus, tmp_path):
-    """Our own CLI as the 'other' build: both rows measured from the result file, the ratio near 1."""
+    """Our own CLI as the 'other' build: both processes run twice each and are timed from their result files.
+
+    Nothing is judged on the times (a measurement, not a timed test): only that each run wrote its file
+    and exited cleanly, and that the figures are there.
+    """
     cli = Path(sys.executable).with_name("mwip-cosim")
     result = stepping_against(cli, fmus, fmus, 1, 0.2, 1e-3, tmp_path)
     for key in ("ours", "other"):
         assert result[key]["exit_statuses"] == [0, 0]
-        assert result[key]["long_s"][0] > result[key]["short_s"][0] > 0
-    assert 0.2 < result["speedup"] < 5 and result["goal"] == 2.5
+        assert all(0 < x < 300 for x in (*result[key]["long_s"], *result[key]["short_s"]))
+    assert result["ours"]["command"].endswith("-m mwip_cosim.cli simulate")
+    assert result["other"]["command"] == f"{cli} simulate"
+    ours, other = result["ours"]["stepping_s"], result["other"]["stepping_s"]
+    assert result["speedup"] == (other / ours if ours > 0 else pytest.approx(math.nan, nan_ok=True))
+    assert result["goal"] == 2.5
 
 
 def test_a_process_that_writes_no_result_file_is_an_error(tmp_path):

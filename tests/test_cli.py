@@ -204,5 +204,5 @@ def test_export_fmu_errors_are_one_line(fmus, tmp_path, args, code, text):
 def test_bench_against_a_build_that_is_not_there_is_one_line(fmus, tmp_path, against, text):
     """`bench --against CLI FMUS` checks both before any measurement."""
     p = run("bench", "--fmus", str(fmus), "--out", str(tmp_path), "-q", "--against", *against, cwd=tmp_path)
-    assert p.returncode != 0
+    assert p.returncode == 1
     assert text in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr

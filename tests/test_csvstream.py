@@ -67,16 +67,21 @@ def test_the_run_writes_its_file_itself_when_the_helper_fails(fmus, tmp_path, mo
             self._send(b"\0")  # every row ends the helper's input inside a row
 
     monkeypatch.setattr(simulation, "CsvStream", Failing)
-    simulate_closed_loop(fmus, stop_time=0.5, output=tmp_path / "fallback.csv")
+    with pytest.warns(UserWarning, match=r"the CSV helper failed \(ValueError: the input ended inside a row"):
+        simulate_closed_loop(fmus, stop_time=0.5, output=tmp_path / "fallback.csv")
 
     def cannot_start(*args, **kwargs):
         raise OSError("planted: no helper process")
 
     monkeypatch.setattr(simulation, "CsvStream", cannot_start)
     simulate_closed_loop(fmus, stop_time=0.5, output=tmp_path / "in-process.csv")
-    for other in ("fallback.csv", "in-process.csv"):
+    monkeypatch.setattr(simulation, "CsvStream", Failing)  # not started at all when switched off
+    monkeypatch.setenv(simulation.CSV_HELPER, "0")
+    simulate_closed_loop(fmus, stop_time=0.5, output=tmp_path / "switched-off.csv")
+    for other in ("fallback.csv", "in-process.csv", "switched-off.csv"):
         assert (tmp_path / other).read_bytes() == reference.read_bytes(), other
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["fallback.csv", "helper.csv", "in-process.csv"]
+    names = ["fallback.csv", "helper.csv", "in-process.csv", "switched-off.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == names
 
 
 def test_a_run_that_fails_to_start_leaves_no_file(fmus, tmp_path):

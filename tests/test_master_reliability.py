@@ -70,8 +70,13 @@ def test_two_masters_in_one_process_run_concurrently_and_keep_their_logs(fmus):
     assert not any("has fallen" in r.message for r in out["b"].log)
 
 
-def test_ctrl_c_stops_the_run_frees_the_fmus_and_keeps_a_complete_partial_result(fmus, tmp_path):
-    """SIGINT mid-run: exit 130, every recorded row in the CSV, nothing left unpacked in the temp dir."""
+@pytest.mark.parametrize("group", [False, True], ids=["the-process", "its-group-as-a-terminal-does"])
+def test_ctrl_c_stops_the_run_frees_the_fmus_and_keeps_a_complete_partial_result(fmus, tmp_path, group):
+    """SIGINT mid-run: exit 130, every recorded row in the CSV, nothing left unpacked or half-written.
+
+    Sent to the process, or to its process group as a terminal's Ctrl-C is, which includes the helper
+    that writes the CSV (it leaves the decision to the run).
+    """
     scratch = tmp_path / "tmp"
     scratch.mkdir()
     out = tmp_path / "run.csv"
@@ -89,7 +94,13 @@ def test_ctrl_c_stops_the_run_frees_the_fmus_and_keeps_a_complete_partial_result
         str(out),
     ]
     p = subprocess.Popen(
-        args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint
+        args,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=default_sigint,
+        start_new_session=group,
     )
     deadline = time.time() + 60
     while time.time() < deadline:  # wait until stepping has started (the progress line)
@@ -97,7 +108,10 @@ def test_ctrl_c_stops_the_run_frees_the_fmus_and_keeps_a_complete_partial_result
         if "%" in line:
             break
     time.sleep(0.5)
-    p.send_signal(signal.SIGINT)
+    if group:
+        os.killpg(p.pid, signal.SIGINT)
+    else:
+        p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
     assert "interrupted at t =" in err and "partial result" in err
@@ -105,6 +119,7 @@ def test_ctrl_c_stops_the_run_frees_the_fmus_and_keeps_a_complete_partial_result
     assert 100 < rows.shape[0] < 30001 and not np.isnan(rows).any()
     assert np.allclose(np.diff(rows[:, 0]), 1e-3)
     assert list(scratch.iterdir()) == [], "the FMUs' unpacked directories were not removed"
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["run.csv", "tmp"]  # no temp file of the CSV
 
 
 FOREIGN_HOST = """

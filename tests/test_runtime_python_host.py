@@ -161,3 +161,97 @@ def test_what_the_runtime_leaves_in_the_interpreter_outlives_the_binary_that_lef
     )
     assert p.returncode == 0, p.stderr[-3000:]
     assert "capsule: _mwip_fmi2_sigint" in p.stdout
+
+
+def test_the_value_references_a_call_reaches_the_slave_with_are_its_own(fmus, open_fmu):
+    """The runtime hands the slave the last call's references again only when they are the same ones.
+
+    Calls of the same count with other references, in turn, read their own values; so do they after
+    fmi2Reset (the references kept are released with the slave). Planted defect: a runtime that reused
+    the references by count alone would read theta_w, omega_w for theta_b, omega_b here.
+    """
+    fmu = open_fmu(fmus / "MwipPlant.fmu")
+    fmu.start(theta_w0=0.25, omega_w0=-0.5, theta_b0=-0.1, omega_b0=0.75)
+    for _ in range(2):
+        for _ in range(3):
+            assert fmu.get("theta_w", "omega_w") == [0.25, -0.5]
+            assert fmu.get("theta_b", "omega_b") == [-0.1, 0.75]
+            assert fmu.get("omega_b", "theta_b") == [0.75, -0.1]
+        assert fmu.fmu._functions["fmi2Reset"](fmu.fmu.component) == 0
+        fmu.start(theta_w0=0.25, omega_w0=-0.5, theta_b0=-0.1, omega_b0=0.75)
+
+
+PIN_HOST = textwrap.dedent(
+    """
+    import os, signal, sys, threading, time
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    path = sys.argv[1]
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+
+    def open_copy(delay):
+        unzipped = extract(path)  # a copy of the binary of its own
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
+                        instanceName="x")
+        fmu.instantiate()
+        fmu.setReal([vr["step_delay"]], [delay])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        binary = os.path.join(unzipped, "binaries", "linux64", md.coSimulation.modelIdentifier + ".so")
+        return fmu, os.path.realpath(binary)
+
+    def mapped(library):
+        with open("/proc/self/maps") as maps:
+            return library in maps.read()
+
+    a, library_a = open_copy(0.5)
+    b, _ = open_copy(2.0)
+    in_a = threading.Thread(target=a.doStep, args=(0.0, 1e-3))
+    in_b = threading.Thread(target=b.doStep, args=(0.0, 1e-3))
+    in_a.start()
+    time.sleep(0.2)
+    in_b.start()  # A's recorder is the action (A came first); B joins the hold
+    in_a.join()  # A has left while B is still in
+    a.terminate()
+    a.freeInstance()  # fmpy unloads A's binary
+    print("A mapped while B is in:", mapped(library_a), flush=True)
+    interrupted = False
+    try:
+        os.kill(os.getpid(), signal.SIGINT)  # recorded by A's recorder: held back until B leaves
+        print("held back:", in_b.is_alive(), flush=True)
+        in_b.join()
+        time.sleep(0.5)
+    except KeyboardInterrupt:
+        interrupted = True
+    in_b.join()
+    print("interrupted after B:", interrupted, flush=True)
+    print("A mapped after B:", mapped(library_a), flush=True)
+    """
+)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/maps and the linux64 binary")
+def test_a_binary_whose_recorder_is_the_action_stays_mapped_until_the_host_action_is_back(raising_fmu):
+    """The SIGINT hold across two copies of the binary: A holds first, B joins, A leaves and is unloaded.
+
+    A's recorder is still the process's SIGINT action while B is in: A's binary stays mapped (the
+    pin it takes when it leaves before B), the SIGINT sent then is recorded and raised once B has left,
+    and A's binary is unmapped after that. Without the pin the SIGINT would jump into unmapped code.
+    """
+    p = subprocess.run(
+        [sys.executable, "-c", PIN_HOST, str(raising_fmu)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=default_sigint,
+    )
+    assert p.returncode == 0, p.stdout + p.stderr[-3000:]
+    assert [line for line in p.stdout.splitlines() if not line.startswith("[")] == [  # not the FMUs' log
+        "A mapped while B is in: True",
+        "held back: True",
+        "interrupted after B: True",
+        "A mapped after B: False",
+    ], p.stdout + p.stderr[-3000:]

@@ -228,7 +228,7 @@ def _environment(src: Path) -> dict[str, str]:
     env.pop("MWIP_VERIFY_PROFILE", None)
     # The baseline's and the mutants' FMUs bundle the sources uncompiled: the compiled core is the
     # same sources compiled (tests/test_accelerate.py shows the two bit-identical), and compiling
-    # the FMUs of every mutant would cost half a minute each.
+    # the FMUs of every mutant would cost about 15 s each.
     env[ACCELERATE_ENVIRONMENT] = "0"
     return env
 

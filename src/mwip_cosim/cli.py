@@ -543,9 +543,9 @@ def cmd_bench(
     if against is not None:
         cli, other_fmus = against
         if shutil.which(cli) is None:
-            raise argparse.ArgumentTypeError(f"--against {cli}: no such executable")
+            raise FileNotFoundError(f"--against {cli}: no such executable")
         if not Path(other_fmus, "MwipPlant.fmu").is_file():
-            raise argparse.ArgumentTypeError(f"--against ... {other_fmus}: no MwipPlant.fmu there")
+            raise FileNotFoundError(f"--against {cli} {other_fmus}: no MwipPlant.fmu there")
     with progress_bar("bench", enabled=not quiet) as bar:
         report = run_bench(
             fmus,

@@ -70,13 +70,13 @@ class CsvStream:
         self.path = Path(path)
         self.columns = len(names)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", dir=self.path.parent)
-        os.close(fd)
-        self.tmp = Path(tmp)
         self.failed = False
         #: The helper's last words when it failed.
         self.error = ""
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", dir=self.path.parent)
+        self.tmp = Path(tmp)
         try:
+            os.close(fd)
             self.process = subprocess.Popen(
                 [sys.executable, str(Path(__file__).resolve()), tmp, str(self.columns)],
                 stdin=subprocess.PIPE,
@@ -115,25 +115,30 @@ class CsvStream:
             The file; None if the helper failed (nothing is left behind, the caller writes the file).
         """
         try:
-            self.process.stdin.close()
-        except OSError:
-            self.failed = True
-        err = self.process.stderr.read()
-        self.process.stderr.close()
-        self.process.wait()
-        if self.failed or self.process.returncode != 0:
-            self.tmp.unlink(missing_ok=True)
-            self.error = err.decode(errors="replace").strip()
-            return None
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(self.tmp, 0o666 & ~umask)
-        os.replace(self.tmp, self.path)
+            try:
+                self.process.stdin.close()
+            except OSError:
+                self.failed = True
+            err = self.process.stderr.read()
+            self.process.stderr.close()
+            self.process.wait()
+            if self.failed or self.process.returncode != 0:
+                self.tmp.unlink(missing_ok=True)
+                last = err.decode(errors="replace").strip().splitlines()
+                self.error = last[-1] if last else f"exit status {self.process.returncode}"
+                return None
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(self.tmp, 0o666 & ~umask)
+            os.replace(self.tmp, self.path)
+        except BaseException:
+            self.abort()
+            raise
         return self.path
 
     def abort(self) -> None:
         """Stop the helper and remove its file (the run produced no result)."""
-        self.process.kill()
+        self.process.kill()  # nothing if it has exited
         for pipe in (self.process.stdin, self.process.stderr):
             try:
                 pipe.close()

@@ -7,10 +7,14 @@ the traceback in the log, and keep the instance usable (fmi2Reset, fmi2FreeInsta
 With ``interrupt_in_step`` = 1, ``do_step`` sends SIGINT to its own process, computes for
 a while and sets ``theta_w`` = 1: where SIGINT is held back during doStep, as the runtime
 does, the step completes and the KeyboardInterrupt arrives in the host after the call.
+
+With ``step_delay`` > 0, ``do_step`` sleeps that long [s] (the GIL released): calls of two
+instances then overlap in time, for the tests of the SIGINT hold across FMU binaries.
 """
 
 import os
 import signal
+import time
 
 from mwip_test_plant_outputs import register_plant_outputs
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -26,8 +30,9 @@ class RaisingSlave(Fmi2Slave):
         self.raise_time = 0.002
         self.raise_at_init = 0.0
         self.interrupt_in_step = 0.0
+        self.step_delay = 0.0
         self.register_variable(Real("u", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous))
-        for name in ("raise_time", "raise_at_init", "interrupt_in_step"):
+        for name in ("raise_time", "raise_at_init", "interrupt_in_step", "step_delay"):
             self.register_variable(Real(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
         register_plant_outputs(self)
 
@@ -38,6 +43,8 @@ class RaisingSlave(Fmi2Slave):
             raise RuntimeError("planted exception in exit_initialization_mode")
 
     def do_step(self, current_time, step_size):
+        if self.step_delay:
+            time.sleep(self.step_delay)
         if self.interrupt_in_step:
             os.kill(os.getpid(), signal.SIGINT)
             sum(i * i for i in range(200_000))  # Python code runs on: a KeyboardInterrupt would land here

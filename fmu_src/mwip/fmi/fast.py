@@ -90,5 +90,5 @@ def write(held: list[float], index: dict[int, int], vrs: Sequence[int], values: 
     if not finite_sum(values):
         raise ValueError("an input value is not finite")
     for position, value in zip(positions, values):
-        held[position] = value
+        held[position] = float(value)  # a float in the compiled and in the source form alike
     return positions

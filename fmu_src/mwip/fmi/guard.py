@@ -110,11 +110,12 @@ class GuardedAccess:
     """fmi2Get/fmi2Set of every type and fmi2DoStep, guarded (a mixin of the FMUs).
 
     ``get_real`` and ``set_real`` take a fast path: one call of
-    :meth:`~.variables.Variables.output_values` for all the outputs asked, one of
-    :meth:`~.variables.Variables.set_inputs` for all the inputs set, through the value-reference
-    tables that :mod:`.variables` fills at declaration. Anything unusual (another variable, a value
-    that is not finite, an exception) goes to the slow path, which reads or sets variable by
-    variable through the guarded getters and setters, and reports what went wrong.
+    :meth:`~.variables.Variables.output_values` for all the outputs asked (:func:`.fast.read`), one
+    :func:`.fast.write` and one :meth:`~.variables.Variables.inputs_changed` for all the inputs set,
+    through the value-reference tables that :mod:`.variables` fills at declaration. Anything
+    unusual (another variable, a value that is not finite, an exception) goes to the slow path,
+    which reads or sets variable by variable through the guarded getters and setters, and reports
+    what went wrong.
 
     Parameters
     ----------

@@ -75,7 +75,9 @@ def accelerator_mode() -> str:
     -------
     str
         ``"mypyc 1.20.2 for .cpython-311-x86_64-linux-gnu.so (-O1 -ffp-contract=off)"``,
-        ``"off (MWIP_COSIM_ACCELERATE=0)"`` or ``"off (mypyc is not installed)"``. It is part of the
+        ``"off (MWIP_COSIM_ACCELERATE=0)"``, ``"off (mypyc is not installed)"`` or, where the build's
+        Python has no C headers (``Python.h``, which the compiled modules need), ``"off (Python's C
+        headers are not installed: ...)"``. It is part of the
         FMUs' source tag: FMUs compiled otherwise have other package names.
     """
     if os.environ.get(ENVIRONMENT, "1") == "0":
@@ -83,6 +85,9 @@ def accelerator_mode() -> str:
     version = mypyc_version()
     if version is None:
         return "off (mypyc is not installed)"
+    headers = Path(sysconfig.get_paths()["include"]) / "Python.h"
+    if not headers.is_file():
+        return f"off (Python's C headers are not installed: no {headers})"
     return f"mypyc {version} for {extension_suffix()} ({' '.join(compile_flags())})"
 
 
@@ -134,14 +139,20 @@ def compile_core(staging: Path, package: str) -> list[Path]:
     # Its build directory (C sources, objects) is mypyc's own; only the extensions are kept.
     env = {
         **os.environ,
-        "CFLAGS": f"{os.environ.get('CFLAGS', '')} {compile_flags()[1]}".strip(),
+        # Ours only, not the user's CFLAGS: one with -ffast-math would compile other arithmetic under the
+        # same source tag.
+        "CFLAGS": compile_flags()[1],
         "MYPY_CACHE_DIR": "build/.mypy",
         # The generated C calls the C API: gcc -O1 runs it as fast as -O3 here, in two thirds of the compile.
         "MYPYC_OPT_LEVEL": compile_flags()[0][2:],
         "MYPYC_DEBUG_LEVEL": os.environ.get("MYPYC_DEBUG_LEVEL", "0"),
     }
+    # An explicit, empty mypy configuration: a user's (~/.config/mypy/config) must not change the build.
+    config = staging / "build" / "mypy.ini"
+    config.parent.mkdir(exist_ok=True)
+    config.write_text("[mypy]\n")
     done = subprocess.run(
-        [sys.executable, "-m", "mypyc", *sources],
+        [sys.executable, "-m", "mypyc", "--config-file", str(config), *sources],
         cwd=staging,
         env=env,
         capture_output=True,
@@ -151,7 +162,10 @@ def compile_core(staging: Path, package: str) -> list[Path]:
     shutil.rmtree(staging / "build", ignore_errors=True)
     if done.returncode != 0:
         output = (done.stdout + done.stderr).strip().splitlines()
-        raise BuildError(f"{package}: mypyc failed ({done.returncode}): " + " | ".join(output[-8:]))
+        raise BuildError(
+            f"{package}: mypyc failed ({done.returncode}; {ENVIRONMENT}=0 builds without the compiled core): "
+            + " | ".join(output[-8:])
+        )
     suffix = extension_suffix()
     missing = [name for name in COMPILED_MODULES if not (staging / package / f"{name}{suffix}").is_file()]
     shared = [p for p in set(staging.iterdir()) - before if p.name.endswith(suffix)]

@@ -241,8 +241,10 @@ def _sources() -> list[Path]:
 def source_tag() -> str:
     """Content hash of what an FMU is made of: 12 hex digits of SHA-256.
 
-    The bundled sources, the runtime's C sources, and the code that compiles and packs them
-    (this module and :mod:`~.cross`, which hold the compiler flags).
+    The bundled sources, the runtime's C sources, the code that compiles and packs them
+    (this module and :mod:`~.cross`, which hold the compiler flags), and the accelerator's mode and
+    flags (:func:`~.accelerate.accelerator_mode`): FMUs with and without the compiled core, or compiled
+    otherwise, get other package names.
 
     Returns
     -------

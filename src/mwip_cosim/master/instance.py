@@ -6,19 +6,48 @@ import ctypes
 import shutil
 from pathlib import Path
 
-from mwip_cosim.build.fmus import RUNTIME_FILE
 from mwip_cosim.master.errors import CosimError, LogRecord, fmi_logger, logged_errors, status_name
 
 #: fmi2GetReal, fmi2SetReal, fmi2GetBoolean: (component, value references, count, values) -> status.
 ARRAY_CALL = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
 #: fmi2DoStep: (component, current communication point, step size, no set FMU state prior) -> status.
 STEP_CALL = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+#: The file this project's build puts in an FMU's ``resources/`` (``mwip_cosim.build.fmus.RUNTIME_FILE``): the
+#: runtime reads the slave's module, class and the FMU's GUID from it at fmi2Instantiate.
+RUNTIME_FILE = "runtime.txt"
+
 #: The same, called without releasing the GIL: for FMUs on this project's runtime, which runs the
 #: slave's Python in the calling thread and takes the GIL at once (two GIL hand-offs less per call).
 ARRAY_CALL_GIL_HELD = ctypes.PYFUNCTYPE(
     ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p
 )
 STEP_CALL_GIL_HELD = ctypes.PYFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+
+
+def on_project_runtime(unzipdir: str | Path, guid: str) -> bool:
+    """Whether an unpacked FMU's binary is this project's Python runtime.
+
+    Its ``resources/runtime.txt`` names a module, a class and the FMU's own GUID: what the project's
+    build writes and its runtime reads.
+
+    Parameters
+    ----------
+    unzipdir : str or pathlib.Path
+        The unpacked FMU.
+    guid : str
+        The GUID of its model description.
+
+    Returns
+    -------
+    bool
+        True for an FMU on this project's runtime.
+    """
+    try:
+        text = (Path(unzipdir) / "resources" / RUNTIME_FILE).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return False
+    entries = dict(line.split("=", 1) for line in text.splitlines() if "=" in line)
+    return bool(entries.get("module")) and bool(entries.get("class")) and entries.get("guid") == guid
 
 
 class Instance:
@@ -66,7 +95,7 @@ class Instance:
     raw_do_step : ctypes function
         fmi2DoStep as :data:`STEP_CALL` (:data:`STEP_CALL_GIL_HELD`).
     project_runtime : bool
-        The FMU's binary is this project's runtime (``resources/runtime.txt``).
+        The FMU's binary is this project's runtime (:func:`on_project_runtime`).
     real_outputs, bool_outputs : list of fmpy.model_description.ScalarVariable
         The Real and the Boolean outputs, in model-description order.
     out_real_vr, out_bool_vr : ctypes array of c_uint
@@ -141,7 +170,7 @@ class Instance:
         # to a pointer at no cost, so the FMU reads and writes the result rows directly.
         # Any other FMU's functions release the GIL, so that its C code runs beside other Python threads.
         #: True if the FMU's binary is this project's runtime (it reads ``resources/runtime.txt``).
-        self.project_runtime = (Path(self.unzipdir) / "resources" / RUNTIME_FILE).is_file()
+        self.project_runtime = on_project_runtime(self.unzipdir, self.md.guid)
         array_call, step_call = (
             (ARRAY_CALL_GIL_HELD, STEP_CALL_GIL_HELD) if self.project_runtime else (ARRAY_CALL, STEP_CALL)
         )

@@ -8,9 +8,11 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
 import threading
 import time
+import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -25,6 +27,9 @@ from mwip_cosim.master.system import Connection, Link, System
 
 #: Most rows the CSV helper is handed at once (a pipe's worth; more often for short runs).
 ROWS_PER_CHUNK = 512
+
+#: Environment variable: ``0`` writes the result CSV in-process at the end, without the helper.
+CSV_HELPER = "MWIP_COSIM_CSV_HELPER"
 
 
 def simulate(
@@ -63,7 +68,8 @@ def simulate(
     output : str or pathlib.Path, optional
         CSV file to write, atomically, also when the run stops early. A helper process
         (:class:`~mwip_cosim.csvstream.CsvStream`) formats the rows on another core as they are
-        recorded; without it, or if it fails, they are written here, the same bytes.
+        recorded; without it (``MWIP_COSIM_CSV_HELPER=0``, or it cannot start), or if it fails (a
+        warning says why), they are written here, the same bytes.
     logging_on : bool, optional
         Ask the FMUs to log (``loggingOn`` of fmi2Instantiate).
 
@@ -91,23 +97,30 @@ def simulate(
     system = System.of(fmus, connections)
     log: list[LogRecord] = []
     instances = system.instantiate(log, logging_on)
+    stream = None
     try:
-        links = system.links(instances)
-        order = exchange_order(instances, links) if algorithm == "gauss-seidel" else list(instances)
-        result, stream = _run(
-            instances, links, order, algorithm, start_time, step_size, n_steps, parameters or {}, progress, log, output
-        )
-    finally:
-        for inst in instances.values():
-            inst.free()
-    if output is not None and (stream is None or stream.finish() is None):
-        result.write_csv(output)  # no helper, or it failed: the same bytes, written here
+        try:
+            links = system.links(instances)
+            order = exchange_order(instances, links) if algorithm == "gauss-seidel" else list(instances)
+            plan = (links, order, algorithm, start_time, step_size, n_steps, parameters or {}, progress, log)
+            result, stream = _run(instances, *plan, output)
+        finally:
+            for inst in instances.values():
+                inst.free()
+        if output is not None and (stream is None or stream.finish() is None):
+            if stream is not None:
+                warnings.warn(f"the CSV helper failed ({stream.error or 'no message'}): written here", stacklevel=2)
+            result.write_csv(output)  # no helper, or it failed: the same bytes, written here
+    except BaseException:
+        if stream is not None:
+            stream.abort()  # interrupted before its file was in place: nothing is left behind
+        raise
     return result
 
 
 def _open_stream(output: str | Path | None, names: list[str]) -> CsvStream | None:
     """The helper that writes ``output`` while the run steps, or None (no output, or it cannot start)."""
-    if output is None:
+    if output is None or os.environ.get(CSV_HELPER, "1") == "0":
         return None
     try:
         return CsvStream(output, names)
@@ -222,11 +235,10 @@ def _step_loop(
                         inst.check(status, "fmi2DoStep", t)
                 exchange(transfers, base + (k + 1) * stride, t0 + (k + 1) * h)
                 done = k + 2
-                if (k + 1) % chunk == 0:
-                    if rows_done is not None:
-                        rows_done(done)
-                    if progress is not None and (k + 1) % every == 0:
-                        progress((k + 1) / n_steps)
+                if rows_done is not None and (k + 1) % chunk == 0:
+                    rows_done(done)
+                if progress is not None and (k + 1) % every == 0:
+                    progress((k + 1) / n_steps)
         except CosimError as exc:
             completed, message = False, str(exc)
         except KeyboardInterrupt:

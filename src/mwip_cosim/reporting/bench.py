@@ -74,17 +74,20 @@ def bench_markdown(report: dict) -> str:
     )
     fmus_cost = res["raw ctypes loop, same FMUs"]["us_per_step"]
     trivial = res["raw ctypes loop, trivial FMUs"]["us_per_step"]
-    math_cost = res["in-process loop, no FMI"]["us_per_step"]
+    layers = a["split_us_per_step"]["mwip-cosim"]
+    plain = res["in-process loop, no FMI"]["us_per_step"]
     lines += [
         "",
         "Why a goal is or is not met:",
         "",
         f"- Our master costs {a['master_overhead_us_per_step']:.1f} µs per step over the raw loop on the same FMUs "
         f"({fmus_cost:.1f} µs): the FMUs are almost all of it.",
-        f"- The FMUs' cost is the math ({math_cost:.1f} µs per step in plain Python, measured by the in-process "
-        f"loop) plus the FMI bridge, our runtime called through ctypes ({trivial:.1f} µs for the {CALLS_PER_STEP} "
-        f"calls of a step on trivial FMUs, about {a['fmi_call_us']:.1f} µs per call), plus the adapters. No Python "
-        f"master can go below their sum with these FMUs: {a['python_floor_s']:.2f} s for the scenario.",
+        f"- The FMUs' cost is the math ({layers['math']:.1f} µs per step, their compiled core; the same math in plain "
+        f"Python, the in-process loop, {plain:.1f} µs), the adapters ({layers['adapters']:.1f} µs) and the FMI "
+        f"bridge, our runtime called through ctypes ({layers['bridge']:.1f} µs for the {CALLS_PER_STEP} calls of a "
+        f"step, about {layers['bridge'] / CALLS_PER_STEP:.1f} µs per call; {trivial:.1f} µs for the whole loop on "
+        f"trivial FMUs). No Python master goes below the raw loop with these FMUs: {a['python_floor_s']:.2f} s for "
+        "the scenario (the split below).",
         f"- Against fmpy's `simulate_ssp` ({res['fmpy simulate_ssp']['us_per_step']:.1f} µs): the ratio of two "
         "masters that run the same FMUs is at most (their overhead + FMUs) / (our overhead + FMUs); the FMUs' share "
         "bounds it.",

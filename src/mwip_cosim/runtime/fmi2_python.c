@@ -369,8 +369,9 @@ static PyObject* vr_tuple(Instance* in, enum Method m, const fmi2ValueReference 
             return NULL;
         }
     }
+    if (!tuple) return NULL;
     fmi2ValueReference* copy = n ? malloc(n * sizeof *vr) : NULL;
-    if (!tuple || (n && !copy)) return tuple; /* not kept: built again next time */
+    if (n && !copy) return tuple; /* not kept: built again next time */
     if (n) memcpy(copy, vr, n * sizeof *vr);
     if (in->refs[m]) py.Py_DecRef(in->refs[m]);
     free(in->refs_vr[m]);

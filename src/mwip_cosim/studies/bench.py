@@ -26,6 +26,7 @@ master and the communication step, and optionally the verification suite per pro
 from __future__ import annotations
 
 import ctypes
+import math
 import re
 import shutil
 import statistics
@@ -523,8 +524,9 @@ class BenchReport:
         dict
             ``against_raw_loop`` (each master's median over the raw loop's on the same FMUs),
             ``master_overhead_us_per_step`` (ours over that raw loop), ``fmi_call_us`` (a call on trivial
-            FMUs, 6 per step), ``python_floor_s`` (math plus FMI calls over the scenario: no Python master
-            goes below it), and for the C host ``c_host_loop_us_per_step`` per runtime,
+            FMUs, 6 per step), ``python_floor_s`` (the raw loop on the same FMUs over the scenario: the
+            math, the adapters and the bridge, below which no Python master goes), ``split_us_per_step``
+            (:func:`~mwip_cosim.studies.step_cost.split`), and for the C host ``c_host_loop_us_per_step`` per runtime,
             ``c_host_loop_gap_us``, ``c_host_calls_gap_us``, ``c_host_stock_over_ours`` per single call and
             ``c_host_stock_exit_statuses`` (the non-zero ones).
         """
@@ -532,14 +534,13 @@ class BenchReport:
         floor = res["raw ctypes loop, same FMUs"]["median_s"]
         fmus_cost = res["raw ctypes loop, same FMUs"]["us_per_step"]
         trivial = res["raw ctypes loop, trivial FMUs"]["us_per_step"]
-        math_cost = res["in-process loop, no FMI"]["us_per_step"]
         ours, stock = c["calls"]["ours"], c["calls"]["stock"]
         loop = {k: c["loop"][k]["wall_s"] / n * 1e6 for k, _ in RUNTIMES}
         return {
             "against_raw_loop": {name: r["median_s"] / floor for name, r in res.items()},
             "master_overhead_us_per_step": res["mwip-cosim"]["us_per_step"] - fmus_cost,
             "fmi_call_us": trivial / CALLS_PER_STEP,
-            "python_floor_s": (math_cost + trivial) * n * 1e-6,
+            "python_floor_s": floor,
             "c_host_loop_us_per_step": loop,
             "c_host_loop_gap_us": loop["stock"] - loop["ours"],
             # Per step the loop makes 2 doStep, 2 getReal (4 values, 1 value) and 2 setReal (4 values,
@@ -839,7 +840,9 @@ def stepping_against(
     for key, r in runs.items():
         stepping = statistics.median(r["long_s"]) - statistics.median(r["short_s"])
         result[key] = {**r, "stepping_s": stepping, "command": " ".join(builds[key][0])}
-    speedup = result["other"]["stepping_s"] / result["ours"]["stepping_s"]
+    ours = result["ours"]["stepping_s"]
+    # A run too short for its stepping to stand out of the processes' noise has no ratio.
+    speedup = result["other"]["stepping_s"] / ours if ours > 0 else math.nan
     return result | {"speedup": speedup, "goal": 1 / STEPPING_GOAL, "met": speedup >= 1 / STEPPING_GOAL}
 
 

@@ -89,7 +89,7 @@ class Rk3Plant(PlantModel):
 
     Parameters
     ----------
-    *args
+    params, initial_state, disturbance, max_substep
         As for :class:`~mwip.core.components.PlantModel`.
     """
 
