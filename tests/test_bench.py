@@ -94,10 +94,11 @@ def test_stepping_against_another_build_times_both_processes(fmus, tmp_path):
     """
     cli = Path(sys.executable).with_name("mwip-cosim")
     result = stepping_against(cli, fmus, fmus, 1, 0.2, 1e-3, tmp_path)
-    for key in ("ours", "other"):
+    for key in ("ours", "ours, CSV in-process", "other"):
         assert result[key]["exit_statuses"] == [0, 0]
         assert all(0 < x < 300 for x in (*result[key]["long_s"], *result[key]["short_s"]))
     assert result["ours"]["command"].endswith("-m mwip_cosim.cli simulate")
+    assert result["ours, CSV in-process"]["command"].startswith("MWIP_COSIM_CSV_HELPER=0 ")
     assert result["other"]["command"] == f"{cli} simulate"
     ours, other = result["ours"]["stepping_s"], result["other"]["stepping_s"]
     assert result["speedup"] == (other / ours if ours > 0 else pytest.approx(math.nan, nan_ok=True))

@@ -238,3 +238,22 @@ def test_inputs_whose_sources_are_not_side_by_side_are_gathered(fmus):
         fmu.freeInstance()
     assert np.array_equal(ours["plant.theta_b"], [r[0] for r in rows])
     assert np.array_equal(ours["controller.u"], [r[1] for r in rows])
+
+
+def test_the_master_knows_our_runtime_by_the_file_that_names_the_fmus_guid(fmus, tmp_path):
+    """GIL-held calls only for FMUs on this project's runtime: ``resources/runtime.txt`` with the FMU's own GUID."""
+    from fmpy import read_model_description
+
+    from mwip_cosim.build import unpack_fmu
+    from mwip_cosim.build.fmus import RUNTIME_FILE as WRITTEN
+    from mwip_cosim.master.instance import RUNTIME_FILE, on_project_runtime
+
+    assert RUNTIME_FILE == WRITTEN  # the name the build writes is the one the master reads
+    unpacked = unpack_fmu(fmus / "MwipPlant.fmu", tmp_path)
+    guid = read_model_description(str(fmus / "MwipPlant.fmu")).guid
+    assert on_project_runtime(unpacked, guid)
+    assert not on_project_runtime(unpacked, "{another FMU's GUID}")
+    (unpacked / "resources" / RUNTIME_FILE).write_text("a file of the same name, of another tool\n")
+    assert not on_project_runtime(unpacked, guid)
+    (unpacked / "resources" / RUNTIME_FILE).unlink()
+    assert not on_project_runtime(unpacked, guid)

@@ -166,7 +166,7 @@ def _stepping_markdown(report: dict) -> list[str]:
         "| build | command | full run [s] | 10 steps [s] | stepping [s] | exit statuses |",
         "|---|---|---|---|---|---|",
     ]
-    for key in ("ours", "other"):
+    for key in ("ours", "ours, CSV in-process", "other"):
         r = s[key]
         statuses = ", ".join(sorted({str(x) for x in r["exit_statuses"]}))
         lines.append(
@@ -175,7 +175,9 @@ def _stepping_markdown(report: dict) -> list[str]:
         )
     lines += [
         "",
-        f"Speedup of the stepping: {s['speedup']:.2f}× (goal ≥ {s['goal']:g}×: {'met' if s['met'] else 'not met'}).",
+        f"Speedup of the stepping: {s['speedup']:.2f}× (goal ≥ {s['goal']:g}×: {'met' if s['met'] else 'not met'}); "
+        f"{s['speedup_csv_in_process']:.2f}× with our CSV written in-process at the end, as the other build writes "
+        "it (the rest is the helper process writing it on another core while the run steps).",
     ]
     return lines
 
@@ -209,7 +211,8 @@ def _integrator_markdown(report: dict) -> list[str]:
         "",
         f"RK3 costs {r['rk3_over_rk4_cost']:.2f}× RK4's plant step in plain Python. The plant FMU's own RK4 step "
         f"(its compiled core) costs {r['fmu_rk4_us_per_plant_step']:.2f} µs: RK3 would save about {saving:.2f} µs "
-        f"of the {ours:.1f} µs of a step of our master ({saving / ours:.1%}).",
+        f"of the {ours:.1f} µs of a step of our master ({saving / ours:.1%}; an estimate: the plain-Python ratio "
+        "applied to the compiled step, RK3 is not compiled).",
     ]
     return lines
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 import re
 import shutil
 import statistics
@@ -754,7 +755,7 @@ STEPPING_GOAL = 1 / 2.5
 SHORT_RUN_STEPS = 10
 
 
-def written_after(command: list[str], output: Path) -> tuple[float, int]:
+def written_after(command: list[str], output: Path, env: dict[str, str] | None = None) -> tuple[float, int]:
     """Seconds from starting ``command`` to the last write of its result file, and its exit status.
 
     The last modification time of ``output``, not the exit: another build's process may abort at
@@ -767,6 +768,8 @@ def written_after(command: list[str], output: Path) -> tuple[float, int]:
         The process, which writes ``output``.
     output : pathlib.Path
         Its result file (removed first).
+    env : dict, optional
+        Variables added to this process's environment.
 
     Returns
     -------
@@ -780,7 +783,14 @@ def written_after(command: list[str], output: Path) -> tuple[float, int]:
     """
     output.unlink(missing_ok=True)
     start = time.time_ns()
-    done = subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False)
+    done = subprocess.run(
+        command,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        check=False,
+        env={**os.environ, **(env or {})},
+    )
     if not output.is_file():
         last = (done.stderr.strip().splitlines() or ["no message"])[-1]
         raise RuntimeError(f"{' '.join(command)} wrote no {output} (exit status {done.returncode}): {last}")
@@ -820,30 +830,47 @@ def stepping_against(
     Returns
     -------
     dict
-        ``ours`` and ``other``, each with ``stepping_s`` (median), ``long_s``, ``short_s`` (runs) and
-        ``exit_statuses``; ``speedup`` (other over ours), ``goal`` (the least speedup) and ``met``.
+        ``ours``, ``ours, CSV in-process`` (``MWIP_COSIM_CSV_HELPER=0``: the CSV written at the end in
+        this process, as the other build writes it) and ``other``, each with ``stepping_s`` (median),
+        ``long_s``, ``short_s`` (runs), ``exit_statuses`` and ``command``; ``speedup`` (other over ours),
+        ``speedup_csv_in_process``, ``goal`` (the least speedup) and ``met``.
     """
-    builds = {
-        "ours": ([sys.executable, "-m", "mwip_cosim.cli", "simulate"], Path(fmus_dir)),
-        "other": ([str(other_cli), "simulate"], Path(other_fmus)),
+    from mwip_cosim.master.simulation import CSV_HELPER
+
+    ours = [sys.executable, "-m", "mwip_cosim.cli", "simulate"]
+    builds = {  # command, FMUs, environment
+        "ours": (ours, Path(fmus_dir), {}),
+        # Ours with the CSV written in-process at the end, as the other build writes it: what the helper adds.
+        "ours, CSV in-process": (ours, Path(fmus_dir), {CSV_HELPER: "0"}),
+        "other": ([str(other_cli), "simulate"], Path(other_fmus), {}),
     }
     runs: dict[str, dict[str, list]] = {k: {"long_s": [], "short_s": [], "exit_statuses": []} for k in builds}
     for _ in range(repeats):
-        for key, (cli, fmus) in builds.items():
+        for key, (cli, fmus, env) in builds.items():
             for label, horizon in (("long_s", stop_time), ("short_s", SHORT_RUN_STEPS * step)):
-                out = work / f"{key}.csv"
+                out = work / "stepping.csv"
                 args = ["--fmus", str(fmus), "--stop-time", repr(horizon), "--step", repr(step), "--output", str(out)]
-                seconds, status = written_after([*cli, *args], out)
+                seconds, status = written_after([*cli, *args], out, env)
                 runs[key][label].append(seconds)
                 runs[key]["exit_statuses"].append(status)
     result: dict = {}
     for key, r in runs.items():
         stepping = statistics.median(r["long_s"]) - statistics.median(r["short_s"])
-        result[key] = {**r, "stepping_s": stepping, "command": " ".join(builds[key][0])}
-    ours = result["ours"]["stepping_s"]
-    # A run too short for its stepping to stand out of the processes' noise has no ratio.
-    speedup = result["other"]["stepping_s"] / ours if ours > 0 else math.nan
-    return result | {"speedup": speedup, "goal": 1 / STEPPING_GOAL, "met": speedup >= 1 / STEPPING_GOAL}
+        command = " ".join([*(f"{k}={v}" for k, v in builds[key][2].items()), *builds[key][0]])
+        result[key] = {**r, "stepping_s": stepping, "command": command}
+
+    def speedup(key: str) -> float:
+        # A run too short for its stepping to stand out of the processes' noise has no ratio.
+        mine = result[key]["stepping_s"]
+        return result["other"]["stepping_s"] / mine if mine > 0 else math.nan
+
+    ratio = speedup("ours")
+    return result | {
+        "speedup": ratio,
+        "speedup_csv_in_process": speedup("ours, CSV in-process"),
+        "goal": 1 / STEPPING_GOAL,
+        "met": ratio >= 1 / STEPPING_GOAL,
+    }
 
 
 def _timed(run: Callable[[], object]) -> float:
