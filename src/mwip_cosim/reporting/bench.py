@@ -149,6 +149,9 @@ def _split_markdown(report: dict) -> list[str]:
             f"| {r['total']:.1f} |"
             for name, r in rows.items()
         ),
+        "",
+        "A negative master (libcosim in its calling thread) calls the FMUs from compiled code, without ctypes: its "
+        "bridge is cheaper than the raw loop's.",
     ]
 
 
