@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 
 from .control import lqr_torque, tsmc_ndo_torque, tsmc_torque
-from .model import State, plant_advance
+from .model import State, plant_advance, substep_count
 from .observer import disturbance_estimate, initial_observer_state, observer_trapezoid_step
 from .params import LqrGains, MwipParams, TsmcGains, TsmcNdoGains, inertia
 from .surface import cubic_coefficients, reference_trajectory
@@ -144,7 +144,7 @@ class PlantModel:
         """
         if self.t_fall is not None:
             return False
-        substeps = math.ceil(h / self.max_substep)
+        substeps = substep_count(h, self.max_substep)
         if substeps > MAX_SUBSTEPS:
             raise ValueError(
                 f"a step of {h!r} s would take {substeps:.3g} RK4 substeps of at most {self.max_substep!r} s; "

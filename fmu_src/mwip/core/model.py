@@ -245,6 +245,27 @@ def rk4_step(
     )
 
 
+def substep_count(h: float, max_substep: float) -> int:
+    """Equal substeps in which a communication step integrates eq. (4) of [1]_: ``n = ceil(h / max_substep)``, >= 1.
+
+    A step that is a whole number of substeps up to rounding (``h / max_substep`` a hair above an
+    integer) takes that number.
+
+    Parameters
+    ----------
+    h : float
+        Communication step [s], > 0.
+    max_substep : float
+        Largest substep [s], > 0.
+
+    Returns
+    -------
+    int
+        ``n``; each substep is ``h / n``.
+    """
+    return max(1, math.ceil(h / max_substep - 1e-9))
+
+
 def plant_advance(
     k: Inertia,
     Dw: float,
@@ -258,7 +279,7 @@ def plant_advance(
 ) -> tuple[State, float | None]:
     """Advance the plant, eq. (4) of [1]_, over one communication step in equal RK4 substeps.
 
-    The step is cut into ``n = ceil(h / max_substep)`` equal substeps. When
+    The step is cut into :func:`substep_count` equal substeps. When
     ``|theta_b|`` reaches ``pi/2`` inside a substep, the body has fallen:
     the crossing is located by linear interpolation within that substep,
     ``theta_b`` is set to exactly ``+-pi/2``, both angular velocities to zero,
@@ -282,7 +303,7 @@ def plant_advance(
     t_fall : float or None
         Time of the fall, or None if the body did not fall.
     """
-    n = max(1, math.ceil(h / max_substep - 1e-9))
+    n = substep_count(h, max_substep)
     dt = h / n
     for i in range(n):
         ti = t + i * dt

@@ -24,6 +24,26 @@ ARRAY_CALL_GIL_HELD = ctypes.PYFUNCTYPE(
 STEP_CALL_GIL_HELD = ctypes.PYFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
 
 
+def runtime_entries(unzipdir: str | Path) -> dict[str, str]:
+    """The ``key=value`` lines of an unpacked FMU's ``resources/runtime.txt``; empty if it has none.
+
+    Parameters
+    ----------
+    unzipdir : str or pathlib.Path
+        The unpacked FMU.
+
+    Returns
+    -------
+    dict of str to str
+        ``module``, ``class``, ``guid``, ``libpython`` for an FMU of this project's build.
+    """
+    try:
+        text = (Path(unzipdir) / "resources" / RUNTIME_FILE).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return {}
+    return dict(line.split("=", 1) for line in text.splitlines() if "=" in line)
+
+
 def on_project_runtime(unzipdir: str | Path, guid: str) -> bool:
     """Whether an unpacked FMU's binary is this project's Python runtime.
 
@@ -42,11 +62,7 @@ def on_project_runtime(unzipdir: str | Path, guid: str) -> bool:
     bool
         True for an FMU on this project's runtime.
     """
-    try:
-        text = (Path(unzipdir) / "resources" / RUNTIME_FILE).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError):
-        return False
-    entries = dict(line.split("=", 1) for line in text.splitlines() if "=" in line)
+    entries = runtime_entries(unzipdir)
     return bool(entries.get("module")) and bool(entries.get("class")) and entries.get("guid") == guid
 
 

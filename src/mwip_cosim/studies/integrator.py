@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from mwip.core.components import PlantModel
-from mwip.core.model import FALL_ANGLE, State, accelerations, external_torque
+from mwip.core.model import FALL_ANGLE, State, accelerations, external_torque, substep_count
 from mwip.core.params import Inertia
 
 #: Start of the late window [s], as in the paper's late error (half the run for a run shorter than twice it).
@@ -84,7 +84,7 @@ def rk3_step(
 class Rk3Plant(PlantModel):
     """:class:`~mwip.core.components.PlantModel` with Kutta's third-order substeps (the study's only change).
 
-    The same substeps, ``ceil(h / max_substep)`` per step. No fall handling: the study's runs do not
+    The same substeps, :func:`~mwip.core.model.substep_count` per step. No fall handling: the study's runs do not
     fall, and a fall stops it.
 
     Parameters
@@ -106,7 +106,7 @@ class Rk3Plant(PlantModel):
         RuntimeError
             If ``|theta_b|`` reached pi/2 (outside the study's domain).
         """
-        n = max(1, math.ceil(h / self.max_substep - 1e-9))
+        n = substep_count(h, self.max_substep)
         dt = h / n
         disturbance = (*self.disturbance, tau_ext)
         for i in range(n):

@@ -26,7 +26,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mwip_cosim.build.fmus import RUNTIME_FILE, unpack_fmu
+from mwip_cosim.build.fmus import unpack_fmu
+from mwip_cosim.master.instance import runtime_entries
 from mwip_cosim.scenario import FALL_OUTPUT, STATES
 
 #: The layers, bottom up, in the order of :func:`split`'s columns.
@@ -50,8 +51,9 @@ def load_slave(fmu: Path, workdir: Path, instance_name: str) -> Any:
     pythonfmu.Fmi2Slave
         The slave, before setup.
     """
-    resources = unpack_fmu(fmu, workdir) / "resources"
-    entries = dict(line.split("=", 1) for line in (resources / RUNTIME_FILE).read_text().splitlines() if "=" in line)
+    unpacked = unpack_fmu(fmu, workdir)
+    resources = unpacked / "resources"
+    entries = runtime_entries(unpacked)
     if str(resources) not in sys.path:
         sys.path.insert(0, str(resources))
     cls = getattr(importlib.import_module(entries["module"]), entries["class"])
@@ -63,8 +65,13 @@ def _references(slave: Any, names: tuple[str, ...]) -> list[int]:
     return [by_name[name] for name in names]
 
 
-def _initialized(plant: Any, controller: Any, outputs: tuple[str, ...]) -> tuple[Any, ...]:
-    """Both slaves through initialization with the loop's exchange; the exchange as a function."""
+def _initialized(fmus: dict[str, Path], workdir: Path, outputs: tuple[str, ...]) -> tuple[Any, ...]:
+    """Both slaves loaded and through initialization with the loop's exchange.
+
+    Returns the plant, the controller, the exchange as a function and both ``do_step``.
+    """
+    plant = load_slave(fmus["plant"], workdir, "plant")
+    controller = load_slave(fmus["controller"], workdir, "controller")
     x_vr = _references(plant, (*STATES, FALL_OUTPUT))
     xin_vr = _references(controller, STATES)
     y_vr = _references(controller, outputs)
@@ -84,7 +91,7 @@ def _initialized(plant: Any, controller: Any, outputs: tuple[str, ...]) -> tuple
     for slave in (plant, controller):
         slave.exit_initialization_mode()
     exchange()
-    return exchange, plant.do_step, controller.do_step
+    return plant, controller, exchange, plant.do_step, controller.do_step
 
 
 def adapter_loop(
@@ -108,9 +115,7 @@ def adapter_loop(
     float
         Seconds for the stepping loop.
     """
-    plant = load_slave(fmus["plant"], workdir / "adapters", "plant")
-    controller = load_slave(fmus["controller"], workdir / "adapters", "controller")
-    exchange, dp, dc = _initialized(plant, controller, outputs)
+    _, _, exchange, dp, dc = _initialized(fmus, workdir / "adapters", outputs)
     n = round(stop_time / step)
     wall = time.perf_counter()
     for k in range(n):
@@ -138,9 +143,7 @@ def core_loop(fmus: dict[str, Path], workdir: Path, stop_time: float, step: floa
     float
         Seconds for the stepping loop.
     """
-    plant = load_slave(fmus["plant"], workdir / "core", "plant")
-    controller = load_slave(fmus["controller"], workdir / "core", "controller")
-    _initialized(plant, controller, outputs)
+    plant, controller, *_ = _initialized(fmus, workdir / "core", outputs)
     pc, cc = plant.core, controller.core
     positions = [0, 1, 2, 3]
     u = cc.outputs()[0]
