@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tools import require_module
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[1]
@@ -164,7 +165,7 @@ def test_build_without_a_c_compiler_stops_with_one_line(tmp_path):
 
 
 def test_export_fmu_writes_the_closed_loop_as_one_fmu(fmus, tmp_path):
-    pytest.importorskip("fmu_manipulation_toolbox", reason="the [interop] extra is not installed")
+    require_module("fmu_manipulation_toolbox", why="the [interop] extra")
     from fmpy import read_model_description
 
     out = tmp_path / "MwipClosedLoop.fmu"
@@ -186,7 +187,7 @@ def test_export_fmu_writes_the_closed_loop_as_one_fmu(fmus, tmp_path):
     ],
 )
 def test_export_fmu_errors_are_one_line(fmus, tmp_path, args, code, text):
-    pytest.importorskip("fmu_manipulation_toolbox", reason="the [interop] extra is not installed")
+    require_module("fmu_manipulation_toolbox", why="the [interop] extra")
     p = run("export-fmu", "--fmus", str(fmus), "--out", str(tmp_path / "Loop.fmu"), *args, cwd=tmp_path)
     assert p.returncode == code and text in p.stderr, p.stderr
     if code == 1:

@@ -7,6 +7,7 @@ go. The sweep must ship the FMUs to it and give the same results as a local run.
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
 import socket
 import ssl
@@ -15,9 +16,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from tools import needs_tool, require_tool
 
 pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("cluster")]
-pytest.importorskip("distributed", reason="the [sweep] extra is not installed")
+_distributed = needs_tool("distributed", importlib.util.find_spec("distributed") is not None, "the [sweep] extra")
 
 #: The result columns two runs of the same samples must agree on (not where or how long they ran).
 SAME = ("success", "t_fall", "late_max_abs_theta_b", "sup_abs_tau_tilde_d1", "sup_abs_tau_tilde_d2", "max_abs_u")
@@ -67,8 +69,7 @@ def hidden_worker(scheduler, fmus, tmp_path, tmp_path_factory):
     """A worker that cannot see this test session's files (the FMUs built for it and the client's copy): a tmpfs
     over the session's temporary root, which is also the worker's own TMPDIR."""
     reason = _unshare_permitted(tmp_path / "probe")
-    if reason:
-        pytest.skip(reason)
+    require_tool("unshare -m with a tmpfs (root, util-linux)", not reason, reason)
     hidden = tmp_path_factory.getbasetemp()
     client_dir = tmp_path / "client"
     shutil.copytree(fmus, client_dir / "fmus")
@@ -212,8 +213,7 @@ def test_the_cache_is_the_users_own(tmp_path, monkeypatch):
 def certificates(tmp_path):
     """A CA and a certificate for 127.0.0.1 signed by it (openssl), as an operator makes them for a cluster; and a
     certificate of another CA, a stranger's."""
-    if shutil.which("openssl") is None:
-        pytest.skip("no openssl command")
+    require_tool("openssl", why="makes the cluster's certificates")
     d = tmp_path / "tls"
     d.mkdir()
     (d / "san.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")

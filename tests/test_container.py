@@ -7,12 +7,14 @@ master's late error within 10 %, with ``--set`` values taking effect.
 
 from __future__ import annotations
 
+import importlib.util
 import re
 import subprocess
 import zipfile
 
 import numpy as np
 import pytest
+from tools import needs_tool
 from variants import VARIANT
 
 from mwip_cosim.build import c_host_env
@@ -23,7 +25,9 @@ from mwip_cosim.scenario import simulate_closed_loop
 from mwip_cosim.scenario.metrics import late_max_abs
 
 pytestmark = pytest.mark.integration
-pytest.importorskip("fmu_manipulation_toolbox", reason="fmu-manipulation-toolbox ([interop] extra) is not installed")
+_toolbox = needs_tool(
+    "fmu_manipulation_toolbox", importlib.util.find_spec("fmu_manipulation_toolbox") is not None, "the [interop] extra"
+)
 
 #: What the container must expose (a subset: every output, unfed input and parameter is there).
 EXPOSED = {

@@ -15,13 +15,21 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from tools import require_tool
 
 from mwip_cosim.build import RUNTIME_SOURCES, BuildError, c_compiler, compile_runtime, cross, fmi_headers
 
 pytestmark = pytest.mark.integration
 
 HAVE_ZIG = importlib.util.find_spec("ziglang") is not None
-needs_zig = pytest.mark.skipif(not HAVE_ZIG, reason="ziglang is not installed (pip install .[cross])")
+
+
+def require_zig(platform: str = "") -> None:
+    """Zig for the win64 and darwin64 builds (the [cross] extra, which the [test] extra installs): fails in CI."""
+    if platform != "linux64":
+        require_tool("ziglang (pip install .[cross])", HAVE_ZIG, "cross-compiles the runtime for win64 and darwin64")
+
+
 CROSS = sorted(cross.CROSS_PLATFORMS)
 EXTENSION = {"linux64": "so", "win64": "dll", "darwin64": "dylib"}
 
@@ -116,14 +124,14 @@ def test_linux_runtime_passes(runtimes):
     assert cross.binary_problems(runtimes["linux64"], "linux64") == []
 
 
-@needs_zig
 @pytest.mark.parametrize("platform", CROSS)
 def test_cross_runtime_passes(runtimes, platform):
+    require_zig()
     assert cross.binary_problems(runtimes[platform], platform) == []
 
 
-@needs_zig
 def test_darwin_deployment_target(runtimes):
+    require_zig()
     from macholib import mach_o
     from macholib.MachO import MachO
 
@@ -132,18 +140,19 @@ def test_darwin_deployment_target(runtimes):
     assert minos == [0x000B0000]  # macOS 11.0, as CROSS_PLATFORMS asks
 
 
-@needs_zig
 def test_runtime_binaries_builds_every_platform(tmp_path):
+    require_zig()
     built = cross.runtime_binaries(tmp_path)
     assert sorted(built) == ["darwin64", "linux64", "win64"]
     assert all(path.is_file() for path in built.values())
 
 
-PLATFORMS = ["linux64"] + [pytest.param(p, marks=needs_zig) for p in CROSS]
+PLATFORMS = ["linux64", *CROSS]
 
 
 @pytest.mark.parametrize("platform", PLATFORMS)
 def test_planted_missing_export_fails(tmp_path, platform):
+    require_zig(platform)
     # a header whose fmi2CancelStep lost FMI2_Export: the library no longer exports it
     include = tmp_path / "include"
     include.mkdir()
@@ -162,6 +171,7 @@ def test_planted_missing_export_fails(tmp_path, platform):
 
 @pytest.mark.parametrize("platform", PLATFORMS)
 def test_planted_python_library_fails(tmp_path, platform):
+    require_zig(platform)
     # the runtime linked with a (stub) Python library, calling it directly, with an export of its own
     stub, dependency = stub_python(platform, tmp_path / "stub")
     planted = tmp_path / "planted.c"
@@ -204,8 +214,8 @@ def test_cross_compile_errors_are_one_line(tmp_path, monkeypatch):
     assert "\n" not in str(info.value)
 
 
-@needs_zig
 def test_zig_failure_is_one_line(tmp_path, monkeypatch):
+    require_zig()
     broken = tmp_path / "broken.c"
     broken.write_text("int broken(void) { return undeclared; }\n")
     monkeypatch.setattr(cross, "RUNTIME_SOURCES", (broken,))

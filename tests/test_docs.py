@@ -17,6 +17,7 @@ import unicodedata
 from pathlib import Path
 
 import pytest
+from tools import require_module
 
 from mwip_cosim.build import variables_markdown
 
@@ -168,7 +169,7 @@ def test_relative_links_resolve(page):
 
 
 def test_anchor_rules_agree_with_python_markdown():
-    markdown = pytest.importorskip("markdown")
+    markdown = require_module("markdown", why="the [test] extra: Python-Markdown renders the anchors")
     for page in sorted(DOCS.rglob("*.md")):
         html = markdown.markdown(page.read_text(), extensions=["toc", "attr_list", "tables", "fenced_code"])
         rendered = set(re.findall(r'<h[1-6][^>]*\bid="([^"]+)"', html)) | set(re.findall(r'<a id="([^"]+)"', html))

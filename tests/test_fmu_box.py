@@ -10,6 +10,7 @@ import sys
 import numpy as np
 import pytest
 from scipy.stats import binom
+from tools import require_module
 
 from mwip.core import TRUE
 from mwip_cosim.scenario import simulate_closed_loop
@@ -156,7 +157,7 @@ def test_a_fall_after_the_reaching_fails_ultimate_boundedness(records):
 
 
 def test_dask_workers_give_the_same_records(fmus, records):
-    pytest.importorskip("distributed")
+    require_module("distributed", why="the [sweep] extra")
     on_dask = run_box(fmus, UncertaintyBox.default(), TWO, seed=20141, workers=2)
     assert json.dumps(on_dask, sort_keys=True, default=str) == json.dumps(records, sort_keys=True, default=str)
 

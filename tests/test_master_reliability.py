@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -70,6 +71,26 @@ def test_two_masters_in_one_process_run_concurrently_and_keep_their_logs(fmus):
     assert not any("has fallen" in r.message for r in out["b"].log)
 
 
+def wait_for_rows(process: subprocess.Popen, directory: Path, name: str, rows: int, timeout: float = 300.0) -> None:
+    """Wait until the CSV helper has written more than ``rows`` rows of the run writing ``directory / name``.
+
+    The sign that the run is stepping, whatever the machine's speed: the helper
+    (:class:`mwip_cosim.csvstream.CsvStream`) writes the rows into its temporary file ``.NAME.*`` beside
+    the destination as the run hands them over (a chunk of rows at a time), and a row is handed over
+    only once its step is done. A progress line is no such sign: the first is printed before the FMUs
+    are even loaded, the next one 30 s later in a log. ``timeout`` only guards against a hang.
+    """
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert process.poll() is None, f"the run ended before writing {rows} rows: {process.communicate()}"
+        written = sum(path.read_bytes().count(b"\n") - 1 for path in directory.glob(f".{name}.*"))
+        if written > rows:
+            return
+        time.sleep(0.01)  # a poll, not a wait for the run: the condition above decides
+    process.kill()
+    pytest.fail(f"no {rows} rows written in {timeout} s: {process.communicate()}")
+
+
 @pytest.mark.parametrize("group", [False, True], ids=["the-process", "its-group-as-a-terminal-does"])
 def test_ctrl_c_stops_the_run_frees_the_fmus_and_keeps_a_complete_partial_result(fmus, tmp_path, group):
     """SIGINT mid-run: exit 130, every recorded row in the CSV, nothing left unpacked or half-written.
@@ -102,12 +123,7 @@ def test_ctrl_c_stops_the_run_frees_the_fmus_and_keeps_a_complete_partial_result
         preexec_fn=default_sigint,
         start_new_session=group,
     )
-    deadline = time.time() + 60
-    while time.time() < deadline:  # wait until stepping has started (the progress line)
-        line = p.stderr.readline()
-        if "%" in line:
-            break
-    time.sleep(0.5)
+    wait_for_rows(p, tmp_path, out.name, 100)  # stepping has begun: rows recorded and written
     if group:
         os.killpg(p.pid, signal.SIGINT)
     else:
@@ -133,11 +149,12 @@ fmu.instantiate()
 fmu.setupExperiment(startTime=0.0)
 fmu.enterInitializationMode()
 fmu.exitInitializationMode()
-print("stepping", flush=True)
 caught = []
 try:
     for k in range(10**7):
         fmu.doStep(currentCommunicationPoint=k * 1e-4, communicationStepSize=1e-4)
+        if k == 0:
+            print("stepping", flush=True)  # the test's sign: a step is done, the loop runs (SIGINT is caught)
 except BaseException as exc:  # fmpy raises on fmi2Error
     caught.append(f"{type(exc).__name__}: {exc}")
 fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-4)  # still usable
@@ -156,8 +173,7 @@ def test_ctrl_c_in_a_foreign_python_host_is_handed_back_not_fatal(fmus):
         text=True,
         preexec_fn=default_sigint,
     )
-    assert p.stdout.readline().strip() == "stepping"
-    time.sleep(1.0)
+    assert p.stdout.readline().strip() == "stepping"  # inside the loop: no sleep, whatever the machine's speed
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
     assert p.returncode == 0, err

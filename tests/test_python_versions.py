@@ -2,10 +2,11 @@
 
 The FMUs are built by the interpreter running the tests; their runtime records its libpython.
 A C host loads that one, or the one ``MWIP_LIBPYTHON`` names; a Python host has its own
-interpreter. Each installed CPython (pyenv's, ``$PYENV_ROOT/versions/X.Y.Z``; versions not
-installed are skipped) runs the closed loop; the versions from :data:`OLDEST_WORKING` on
-must give the build interpreter's result bit for bit (the model is plain Python floats), the
-older ones must fail cleanly: no signal, fmi2Instantiate refused with the reason in the FMI log.
+interpreter. Each installed CPython (pyenv's, ``$PYENV_ROOT/versions/X.Y.Z``; a version not
+installed is skipped, or with ``CI`` set fails if it is one of :data:`PROVIDED`) runs the closed
+loop; the versions from :data:`OLDEST_WORKING` on must give the build interpreter's result bit for
+bit (the model is plain Python floats), the older ones must fail cleanly: no signal,
+fmi2Instantiate refused with the reason in the FMI log.
 
 The plant is a copy whose entry script first writes the interpreter's version and standard
 library to stderr (:data:`PROBE`), which proves which interpreter ran (``MWIP_LIBPYTHON`` falls
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from tools import require_tool
 
 from mwip_cosim.build import c_host_env
 
@@ -31,6 +33,10 @@ pytestmark = pytest.mark.integration
 
 PYENV_VERSIONS = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions"
 MINORS = [(2, 7), (3, 6), (3, 7), (3, 8), (3, 9), (3, 10), (3, 11), (3, 12), (3, 13), (3, 14)]
+#: The CPythons that a machine of the project's kind has under /root/.pyenv/versions (2.7.18, 3.6.15 ...
+#: 3.13.0; they come with the machine, Debian has none of them): with CI set, a missing one fails the test.
+#: 3.14 is on no such machine yet: without it, its tests skip (in CI too).
+PROVIDED = [minor for minor in MINORS if minor <= (3, 13)]
 #: The oldest CPython that runs the FMUs: the model's code subscripts builtin types (PEP 585).
 OLDEST_WORKING = (3, 9)
 #: Why the older ones cannot, as the FMI log says it.
@@ -170,9 +176,12 @@ def installed(minor: tuple[int, int]) -> Installed | None:
 
 
 def require(minor: tuple[int, int]) -> Installed:
+    """The installed CPython ``minor``; without it the test skips, or fails with CI set if a machine has it."""
     inst = installed(minor)
-    if inst is None:
-        pytest.skip(f"no CPython {minor[0]}.{minor[1]} with a shared libpython under {PYENV_VERSIONS}")
+    what = f"CPython {minor[0]}.{minor[1]} with a shared libpython under {PYENV_VERSIONS}"
+    if inst is None and minor not in PROVIDED:
+        pytest.skip(f"needs {what} (not on this kind of machine)")
+    require_tool(what, inst is not None, "pyenv's CPythons come with the machine")
     return inst
 
 
@@ -276,8 +285,7 @@ def test_c_host_with_fmus_that_recorded_different_interpreters(c_host, unpacked,
     # interpreter; the second must use it (it is in the process), not load and start its own.
     build = sys.version_info[:2]
     other = next((inst for m in MINORS if m >= OLDEST_WORKING and m != build and (inst := installed(m))), None)
-    if other is None:
-        pytest.skip("no second working CPython installed")
+    require_tool(f"a second CPython >= 3.9 under {PYENV_VERSIONS}", other is not None, "an FMU must record it")
     controller = tmp_path / "TsmcNdoController"
     shutil.copytree(unpacked["TsmcNdoController"], controller)
     runtime = controller / "resources" / "runtime.txt"

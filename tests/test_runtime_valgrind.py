@@ -24,12 +24,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from tools import needs_tool, require_tool
 
 from mwip_cosim.build import c_host_env
 from mwip_cosim.build import unpack_fmu as unpack
 
 VALGRIND = shutil.which("valgrind")
-pytestmark = [pytest.mark.integration, pytest.mark.skipif(VALGRIND is None, reason="needs valgrind")]
+pytestmark = pytest.mark.integration
+_valgrind = needs_tool("valgrind", why="memcheck runs the runtime (Debian's valgrind, .ci/run)")
 
 PYENV_VERSIONS = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions"
 
@@ -126,12 +128,11 @@ def interpreter(request, unpacked):
     """(MWIP_LIBPYTHON or None, its minor version) for the memcheck runs."""
     if request.param == "recorded":
         minor = recorded_minor(unpacked["MwipPlant"])
-        if minor is None:
-            pytest.skip("the FMUs recorded no shared libpython")
+        require_tool("a shared libpython recorded by the FMUs", minor is not None, "the C host loads it")
         return None, minor
     library = clean_libpython()
-    if library is None:
-        pytest.skip(f"no CPython >= 3.12 with a shared libpython under {PYENV_VERSIONS}")
+    what = f"a CPython >= 3.12 with a shared libpython under {PYENV_VERSIONS}"
+    require_tool(what, library is not None, "memcheck with no suppression")
     return library, tuple(int(x) for x in re.search(r"libpython(\d+)\.(\d+)", library.name).groups())
 
 
@@ -157,11 +158,13 @@ def raising_dir(raising_fmu, tmp_path_factory) -> Path:
 
 def assert_exception_path(stdout: str) -> None:
     statuses = re.findall(r"^fmi2DoStep returned (\d+)$", stdout, re.M)
-    assert statuses == ["0", "0", "3", "3"], stdout  # t = 0, 1 ms; then do_step raises from t = 2 ms
-    assert stdout.count("[instance 3 logStatusError] do_step raised a Python exception:") == 2, stdout
-    assert stdout.count("Traceback (most recent call last):") == 2, stdout
-    assert stdout.count("ZeroDivisionError: division by zero") == 2, stdout
-    tail = stdout[stdout.rindex("ZeroDivisionError") :]
+    assert statuses == ["0", "0", "3", "3"], stdout  # t = 0, 1 ms; then do_step raises at t = 2 ms
+    assert stdout.count("[instance 3 logStatusError] do_step raised a Python exception:") == 1, stdout
+    assert stdout.count("Traceback (most recent call last):") == 1, stdout
+    assert stdout.count("ZeroDivisionError: division by zero") == 1, stdout
+    # The instance is then in the error state (FMI 2.0, 4.2.4): the next step is refused before the slave.
+    assert "fmi2DoStep: not allowed in state error" in stdout, stdout
+    tail = stdout[stdout.rindex("not allowed in state error") :]
     assert "fmi2Reset returned 0" in tail and "fmi2DoStep after reset returned 0" in tail, stdout
     assert stdout.rstrip().endswith("freed"), stdout
 
@@ -238,8 +241,7 @@ def test_pythonfmu_0_7_fails_the_fmpy_process_life(unpacked, tmp_path):
     import pythonfmu
 
     stock = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
-    if not stock.is_file():
-        pytest.skip(f"pythonfmu's binary is not at {stock}")
+    require_tool(f"pythonfmu's binary at {stock}", stock.is_file(), "the check must find pythonfmu 0.7's exit bug")
     dirs = []
     for model in ("MwipPlant", "TsmcNdoController"):
         target = tmp_path / model
