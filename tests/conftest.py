@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -56,15 +57,30 @@ def verified_fmus(tmp_path_factory) -> Path:
 
 
 def build_test_slave(out: Path, script: str, class_name: str) -> Path:
-    """Build a test slave of ``tests/slaves`` into ``out`` with the project's runtime."""
-    from mwip_cosim.build import build_python_fmu
+    """Build a test slave of ``tests/slaves`` into ``out`` with the project's runtime.
 
-    src = out / "src"
-    src.mkdir()
-    shutil.copy(HERE / "slaves" / script, src)
-    outputs = Path(shutil.copy(HERE / "slaves" / "mwip_test_plant_outputs.py", src))  # imported by the slaves
+    The slaves are plain pythonfmu scripts. Their FMU carries them as a package of its own, as ours
+    (an FMU imports only what it carries, under its own names, and the standard library): the slave,
+    the plant outputs it imports and mwip's pythonfmu module, which the build points at the FMU's own
+    pythonfmu; the slaves' imports of pythonfmu and of each other become imports from the package.
+    """
+    from mwip_cosim.build import PYTHONFMU_API, build_python_fmu, source_dir
+
+    def relative(match: re.Match) -> str:
+        module = "pythonfmu_api" if match.group(1).startswith("pythonfmu") else match.group(1)
+        return f"from .{module} import"
+
+    stem = Path(script).stem
+    package = out / "src" / f"{stem}_fmu"
+    package.mkdir(parents=True)
+    (package / "__init__.py").write_text(f'"""The test FMU {class_name}, built from tests/slaves/{script}."""\n')
+    for name in (script, "mwip_test_plant_outputs.py"):  # the plant outputs: imported by the slaves
+        text = (HERE / "slaves" / name).read_text()
+        (package / name).write_text(re.sub(r"(?m)^from (pythonfmu(?:\.\w+)?|mwip_test_\w+) import", relative, text))
+    shutil.copy(source_dir() / f"{PYTHONFMU_API.replace('.', '/')}.py", package / "pythonfmu_api.py")
+    fmu = out / f"{class_name}.fmu"
     return build_python_fmu(
-        src / script, out / f"{class_name}.fmu", class_name, project_files=(outputs,), needsExecutionTool=False
+        package, stem, class_name, fmu, f"{stem}_entry", None, "pythonfmu_api", needsExecutionTool=False
     )
 
 
@@ -78,6 +94,12 @@ def failing_plant_fmu(tmp_path_factory) -> Path:
 def raising_fmu(tmp_path_factory) -> Path:
     """A test FMU whose do_step (and, on request, exit_initialization_mode) raises a Python exception."""
     return build_test_slave(tmp_path_factory.mktemp("raising"), "mwip_test_raising_slave.py", "RaisingSlave")
+
+
+@pytest.fixture(scope="session")
+def state_slave_fmu(tmp_path_factory) -> Path:
+    """A test FMU whose doStep returns fmi2Discard or fmi2Fatal on request (input ``outcome`` = 2 or 4)."""
+    return build_test_slave(tmp_path_factory.mktemp("states"), "mwip_test_state_slave.py", "StateSlave")
 
 
 @pytest.fixture(scope="session")

@@ -1,10 +1,11 @@
 """Drive one FMU through raw FMI calls and report every status and log line as JSON (run in a subprocess).
 
 ``python fmi_probe.py FMU SCRIPT`` where SCRIPT is a JSON list of calls:
-``["set", {"name": value}]``, ``["init"]``, ``["step", t, h]``, ``["get", [names]]`` (``[]``: the Real
-outputs),
-``["get_state"]``, ``["set_state_bytes", "hex"]``, ``["reset"]``. One instance, in a fresh process:
-whatever the FMU does (a crash included) cannot harm the test runner.
+``["set", {"name": value}]``, ``["setup"]``, ``["enter"]``, ``["exit"]``, ``["init"]`` (the three),
+``["step", t, h]``, ``["get", [names]]`` (``[]``: the Real outputs), ``["save"]`` (fmi2GetFMUstate),
+``["restore"]`` (fmi2SetFMUstate of the state saved last), ``["set_state_bytes", "hex"]``,
+``["reset"]``. One instance, in a fresh process: whatever the FMU does (a crash included) cannot
+harm the test runner.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ def main() -> int:
     fn, c = inst.fmu._functions, inst.component
     var = {v.name: v for v in inst.md.modelVariables}
     out = []
+    saved = ctypes.c_void_p()
 
     def record(call, status, **extra):
         messages = [r.message for r in log]
@@ -73,10 +75,16 @@ def main() -> int:
             s2 = fn["fmi2SetFMUstate"](c, state)
             s3 = fn["fmi2FreeFMUstate"](c, ctypes.byref(state))
             record(call, max(s1, s2, s3))
+        elif op == "save":
+            record(call, fn["fmi2GetFMUstate"](c, ctypes.byref(saved)))
+        elif op == "restore":
+            record(call, fn["fmi2SetFMUstate"](c, saved))
         elif op == "reset":
             record(call, fn["fmi2Reset"](c))
         else:
             raise ValueError(f"unknown call {op!r}")
+    if saved.value:
+        fn["fmi2FreeFMUstate"](c, ctypes.byref(saved))
     inst.free()
     print(json.dumps(out), flush=True)
 

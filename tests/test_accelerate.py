@@ -31,6 +31,8 @@ import mwip.core.params as pure_params
 import mwip.core.surface as pure_surface
 from mwip_cosim.build import accelerate, build_fmus, fmu_tag
 from mwip_cosim.build.accelerate import COMPILED_MODULES, ENVIRONMENT, accelerator_mode, extension_suffix
+from mwip_cosim.build.fmus import load_entry_module
+from mwip_cosim.master.instance import runtime_entries
 from mwip_cosim.scenario import simulate_closed_loop
 
 pytestmark = pytest.mark.integration
@@ -58,8 +60,9 @@ def test_every_fmu_carries_the_compiled_core_and_its_sources(fmus):
         for module in COMPILED_MODULES:
             assert f"resources/{package}/{module}{SUFFIX}" in names, (fmu.name, module)
             assert f"resources/{package}/{module}.py" in names, (fmu.name, module)
-        shared = [n for n in names if n.count("/") == 1 and n.endswith(f"__mypyc{SUFFIX}")]
-        assert len(shared) == 1, (fmu.name, shared)
+        # The library is a module of the package (found through it, not through sys.path): no other one.
+        shared = [n for n in names if n.endswith(f"__mypyc{SUFFIX}")]
+        assert shared == [f"resources/{package}/{accelerate.LIBRARY}__mypyc{SUFFIX}"], (fmu.name, shared)
         libraries.add(shared[0])
         assert f"mypyc-compiled mwip.core for the Python whose extensions end in {SUFFIX}" in page
     assert len(libraries) == 4  # one compile per FMU: no two FMUs share a library name
@@ -90,10 +93,10 @@ def test_the_fmus_run_the_compiled_core(fmus):
 
 @pytest.fixture(scope="module")
 def compiled(unpacked):
-    """The compiled core modules of the plant FMU, imported from its resources."""
+    """The compiled core modules of the plant FMU, imported from its resources as its runtime imports them."""
     resources = unpacked["MwipPlant"] / "resources"
     package = next(p.name for p in resources.iterdir() if p.is_dir() and p.name.startswith("mwip_mwipplant_"))
-    sys.path.insert(0, str(resources))
+    load_entry_module(resources, runtime_entries(unpacked["MwipPlant"])["module"])  # it loads the package
     modules = {name: importlib.import_module(f"{package}.core.{name}") for name in ("model", "observer", "control")}
     modules |= {name: importlib.import_module(f"{package}.core.{name}") for name in ("surface", "params")}
     modules["components"] = importlib.import_module(f"{package}.core.components")

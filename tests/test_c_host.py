@@ -88,7 +88,8 @@ def test_an_invalid_parameter_is_fmi2error_with_its_message_logging_on_or_off(c_
     out = run(c_host, "init", unpacked["MwipPlant"], logging, "mw=-1")
     assert "fmi2ExitInitializationMode returned 3" in out, out
     assert "parameter mw = -1.0 is out of range" in out, out
-    assert "fmi2DoStep returned 3" in out and "cannot step: invalid parameters" in out, out
+    # The instance is in the error state (FMI 2.0, 4.2.4): the step is refused before the slave.
+    assert "fmi2DoStep returned 3" in out and "fmi2DoStep: not allowed in state error" in out, out
     assert out.rstrip().endswith("freed")
 
 

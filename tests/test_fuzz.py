@@ -1,4 +1,7 @@
-"""Stateful fuzzing of every FMU through random legal FMI call sequences (``fuzz_fmi.py``), in subprocesses.
+"""Stateful fuzzing of every FMU through random FMI call sequences (``fuzz_fmi.py``), in subprocesses.
+
+The sequences call in and out of the order FMI 2.0's state machine allows; the fuzzer checks each
+call against its model of the state machine (the standard's table of ``test_state_machine.py``).
 
 A subprocess per FMU: a crash of the FMU fails this test and does not kill
 the suite. The hypothesis profile sets the effort: 1000 sequences per FMU

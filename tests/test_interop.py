@@ -339,8 +339,9 @@ def test_fmpy_reproduces_each_reference(cross_check_dirs, index):
 
 # -- a portable runtime ------------------------------------------------------------------------
 
-#: What the bundled code may import at run time: the standard library and pythonfmu (bundled too).
-ALLOWED_IMPORTS = set(sys.stdlib_module_names) | {"pythonfmu"}
+#: What the bundled code may import at run time besides itself: the standard library (its pythonfmu is
+#: its own copy, a subpackage, imported relatively).
+ALLOWED_IMPORTS = set(sys.stdlib_module_names)
 
 
 @pytest.mark.parametrize("model", ["MwipPlant", "TsmcNdoController", "TsmcController", "LqrController"])
@@ -368,7 +369,7 @@ def guarded(name, globals=None, locals=None, fromlist=(), level=0):
     root = name.split(".")[0]
     if root in ("mwip", "mwip_cosim", "verification"):
         raise ImportError(f"{caller} imports {name}: the host must not need this project")
-    fmu_code = re.match(r"(mwip_|pythonfmu)|[A-Z][A-Za-z]+_[0-9a-f]{12}$", caller)
+    fmu_code = re.match(r"mwip_|[A-Z][A-Za-z]+_[0-9a-f]{12}$", caller)
     if root in ("numpy", "scipy") and fmu_code:
         raise ImportError(f"{caller} imports {name} at FMU run time")
     return real(name, globals, locals, fromlist, level)

@@ -162,4 +162,6 @@ def test_start_values_are_exactly_what_the_fmu_holds(fmus, open_fmu, model):
     md = read_model_description(str(fmus / f"{model}.fmu"))
     reals = [v for v in md.modelVariables if v.type == "Real" and v.start is not None]
     fmu = open_fmu(fmus / f"{model}.fmu")
+    fmu.fmu.setupExperiment(startTime=0.0)
+    fmu.fmu.enterInitializationMode()  # the first state in which FMI 2.0 lets a host read values (4.2.4)
     assert fmu.get(*(v.name for v in reals)) == [float(v.start) for v in reals]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -61,13 +62,14 @@ def parameters(fmus: Path, model: str) -> dict[str, float]:
     ],
 )
 def test_bad_parameter_gives_fmi2error_and_one_line_naming_it(fmus, model, name, value, allowed):
+    """fmi2ExitInitializationMode refuses; the instance is then in the error state (FMI 2.0, 4.2.4): no step."""
     result = probe(fmus / f"{model}.fmu", ["set", {name: value}], ["init"], ["step", 0.0, 1e-3], ["get", []])
     init, step, get = result[1], result[2], result[3]
     assert init["status"] == ERROR
     assert len(init["log"]) == 1
     line = init["log"][0]
     assert f"parameter {name} = {value!r}" in line and allowed in line
-    assert step["status"] == ERROR and "cannot step" in step["log"][0]
+    assert step["status"] == ERROR and step["log"][0].startswith("fmi2DoStep: not allowed in state error")
     assert all(isinstance(v, float) for v in get["values"]), get  # finite, never NaN
     assert FATAL not in {r["status"] for r in result}
 
@@ -100,28 +102,42 @@ def test_nominal_model_whose_a_or_d2_vanishes_is_refused():
 @pytest.mark.parametrize("model", FMUS)
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
 def test_non_finite_input_gives_fmi2error_and_never_a_nan_output(fmus, model, value):
+    """The refused input is fmi2Error: the error state, where the outputs still read (finite) and a state
+    saved before is the way on (FMI 2.0, 4.2.4); the input kept its value, so the step from there is good."""
     md = read_model_description(str(fmus / f"{model}.fmu"))
     inputs = [v.name for v in md.modelVariables if v.causality == "input"]
-    calls = [["init"], ["get", []]]
+    calls = [["init"], ["get", []], ["save"]]
     for name in inputs:
-        calls += [["set", {name: value}], ["get", []], ["step", 0.0, 1e-3]]
+        calls += [["set", {name: value}], ["get", []], ["step", 0.0, 1e-3], ["restore"], ["step", 0.0, 1e-3]]
     result = probe(fmus / f"{model}.fmu", *calls)
     good = result[1]["values"]
     for i, name in enumerate(inputs):
-        set_, get, step = result[2 + 3 * i : 5 + 3 * i]
+        set_, get, refused, restore, step = result[3 + 5 * i : 8 + 5 * i]
         assert set_["status"] == ERROR, name
         assert len(set_["log"]) == 1 and f"input {name} = {value!r} refused" in set_["log"][0]
         assert all(isinstance(v, float) for v in get["values"]), (name, get["values"])
-        assert step["status"] in (OK, WARNING), step
+        assert refused["status"] == ERROR and "not allowed in state error" in refused["log"][0], refused
+        assert restore["status"] == OK and step["status"] in (OK, WARNING), (restore, step)
     assert all(isinstance(v, float) for v in good)
 
 
 @pytest.mark.parametrize("h", [0.0, -1e-3, math.nan, math.inf])
 def test_bad_communication_step_is_refused_and_the_fmu_keeps_working(fmus, h):
-    result = probe(fmus / "MwipPlant.fmu", ["init"], ["step", 0.0, h], ["step", 0.0, 1e-3], ["get", ["theta_b"]])
-    assert result[1]["status"] == ERROR and "communication step must be finite and > 0" in result[1]["log"][0]
-    assert result[2]["status"] == OK
-    assert isinstance(result[3]["values"][0], float)
+    """fmi2Error (the error state): no step until a state saved before is restored, then it steps on."""
+    result = probe(
+        fmus / "MwipPlant.fmu",
+        ["init"],
+        ["save"],
+        ["step", 0.0, h],
+        ["step", 0.0, 1e-3],
+        ["restore"],
+        ["step", 0.0, 1e-3],
+        ["get", ["theta_b"]],
+    )
+    assert result[2]["status"] == ERROR and "communication step must be finite and > 0" in result[2]["log"][0]
+    assert result[3]["status"] == ERROR and "not allowed in state error" in result[3]["log"][0]
+    assert result[4]["status"] == OK and result[5]["status"] == OK
+    assert isinstance(result[6]["values"][0], float)
 
 
 def test_step_beyond_the_stable_maximum_warns_once(fmus):
@@ -135,10 +151,22 @@ def test_step_beyond_the_stable_maximum_warns_once(fmus):
 
 @pytest.mark.parametrize("blob", [b"not json", b"[1, 2]", json.dumps({"params": "oops"}).encode()])
 def test_corrupt_state_bytes_give_fmi2error_with_traceback_and_the_host_survives(fmus, blob):
-    result = probe(fmus / "MwipPlant.fmu", ["init"], ["set_state_bytes", blob.hex()], ["step", 0.0, 1e-3])
-    assert result[1]["status"] == ERROR
-    assert "fmi2SetFMUstate failed" in result[1]["log"][0] and "Traceback" in result[1]["log"][0]
-    assert result[2]["status"] == OK
+    """Slave bytes that are no state, in the runtime's header (a stepComplete state at t = 0): the slave
+    refuses them at fmi2SetFMUstate, with its traceback; the way on is a state saved before."""
+    header = struct.pack("<8sHHIdQ", b"MWIPstat", 1, 2, 0, 0.0, len(blob))  # fmi2_python.c's header
+    result = probe(
+        fmus / "MwipPlant.fmu",
+        ["init"],
+        ["save"],
+        ["set_state_bytes", (header + blob).hex()],
+        ["restore"],
+        ["step", 0.0, 1e-3],
+    )
+    assert result[2]["status"] == ERROR
+    assert "fmi2SetFMUstate failed" in result[2]["log"][0] and "Traceback" in result[2]["log"][0]
+    assert result[3]["status"] == OK and result[4]["status"] == OK
+    bare = probe(fmus / "MwipPlant.fmu", ["init"], ["set_state_bytes", blob.hex()])  # without the header
+    assert bare[1]["status"] == ERROR and f"fmi2DeSerializeFMUstate: {len(blob)} bytes refused" in bare[1]["log"][0]
 
 
 def test_fixed_parameter_after_initialization_is_refused(fmus):
@@ -148,18 +176,22 @@ def test_fixed_parameter_after_initialization_is_refused(fmus):
 
 
 def test_reset_returns_to_the_start_and_keeps_reporting_errors(fmus):
+    """fmi2Reset from the error state: instantiated, with the start values (read in Initialization Mode)."""
     result = probe(
         fmus / "MwipPlant.fmu",
         ["set", {"mb": -1.0}],
         ["init"],
         ["reset"],
+        ["setup"],
+        ["enter"],
         ["get", ["mb", "theta_b"]],
-        ["init"],
+        ["exit"],
         ["step", 0.0, 1e-3],
-        ["step", 0.0, -1.0],
+        ["set", {"mb": 100.0}],
     )
     assert result[1]["status"] == ERROR
     assert result[2]["status"] == OK
-    assert result[3]["values"] == [310.6, -10 * math.pi / 180]
-    assert result[4]["status"] == OK and result[5]["status"] == OK
-    assert result[6]["status"] == ERROR  # a fresh slave after the reset still reports through the channel
+    assert result[5]["values"] == [310.6, -10 * math.pi / 180]
+    assert result[6]["status"] == OK and result[7]["status"] == OK
+    # A fresh slave after the reset still reports through the channel.
+    assert result[8]["status"] == ERROR and "cannot change after initialization" in result[8]["log"][0]

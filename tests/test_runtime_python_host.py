@@ -8,6 +8,7 @@ import textwrap
 
 import pytest
 from signals import default_sigint
+from tools import require_module
 
 pytestmark = pytest.mark.integration
 
@@ -85,7 +86,7 @@ def test_our_master_reads_a_percent_sign_as_it_was_logged(raising_fmu):
 
 def test_libcosim_worker_threads_run_the_fmus_as_its_calling_thread_does(fmus):
     """libcosim calls the FMUs from its own C++ worker threads: each gets a thread state once, results agree."""
-    pytest.importorskip("libcosimpy")
+    require_module("libcosimpy", why="the [interop] extra: libcosim's worker threads")
     import numpy as np
 
     from mwip_cosim.interop.libcosim import simulate_libcosim
@@ -97,6 +98,43 @@ def test_libcosim_worker_threads_run_the_fmus_as_its_calling_thread_does(fmus):
     ]
     assert np.array_equal(runs[0]["plant.theta_b"], runs[1]["plant.theta_b"])
     assert abs(runs[1]["plant.theta_b"][-1]) < abs(runs[1]["plant.theta_b"][0])
+
+
+LIBCOSIM_EXIT_HOST = textwrap.dedent(
+    """
+    import sys
+    from pathlib import Path
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from mwip_cosim.interop.ssp import export_ssp
+
+    log_output_level(CosimLogLevel.WARNING)  # libcosim's errors (an FMU's error status among them) still print
+    ssp = export_ssp(Path(sys.argv[1]), Path(sys.argv[2]) / "loop.ssp", stop_time=1.0)
+    execution = CosimExecution.from_ssp_file(str(ssp))
+    assert execution.simulate_until(target_time=5_000_000)  # 5 steps of 1 ms
+    print("ran to", execution.status().current_time, "ns", flush=True)
+    # Nothing freed: libcosimpy destroys the execution, and with it the FMU instances
+    # (fmi2Terminate, fmi2FreeInstance), after the interpreter has been finalized.
+    """
+)
+
+
+def test_a_libcosimpy_script_that_frees_nothing_exits_quietly(fmus, tmp_path):
+    """fmi2Terminate and fmi2FreeInstance after the interpreter's finalization: freed, no error line (issue item 6).
+
+    Planted defect: the runtime's old fmi2Terminate, fmi2Error with "[error] fmi2Terminate: the Python
+    interpreter has been finalized" from libcosim's logger, once per FMU.
+    """
+    require_module("libcosimpy", why="the [interop] extra: libcosim destroys its execution at interpreter exit")
+    p = subprocess.run(
+        [sys.executable, "-c", LIBCOSIM_EXIT_HOST, str(fmus), str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stdout + p.stderr[-3000:]
+    assert p.stdout.splitlines() == ["ran to 5000000 ns"], p.stdout + p.stderr
+    assert p.stderr == "", p.stderr
 
 
 def test_an_fmu_state_handle_is_overwritten_in_place_and_restores(fmus, open_fmu):
@@ -113,15 +151,15 @@ def test_an_fmu_state_handle_is_overwritten_in_place_and_restores(fmus, open_fmu
         fmu.step(k * 1e-3, 1e-3)
     saved = fmu.get("theta_b", "omega_b")
     assert f["fmi2GetFMUstate"](c, ctypes.byref(state)) == 0 and state.value == first  # the same handle
-    size = ctypes.c_size_t()
-    assert f["fmi2SerializedFMUstateSize"](c, state, ctypes.byref(size)) == 0 and size.value > 0
-    small = (ctypes.c_char * (size.value - 1))()
-    assert f["fmi2SerializeFMUstate"](c, state, small, size.value - 1) == 3  # too small: fmi2Error
     for k in range(50, 80):
         fmu.step(k * 1e-3, 1e-3)
     assert fmu.get("theta_b", "omega_b") != saved
     assert f["fmi2SetFMUstate"](c, state) == 0
     assert fmu.get("theta_b", "omega_b") == saved
+    size = ctypes.c_size_t()
+    assert f["fmi2SerializedFMUstateSize"](c, state, ctypes.byref(size)) == 0 and size.value > 0
+    small = (ctypes.c_char * (size.value - 1))()
+    assert f["fmi2SerializeFMUstate"](c, state, small, size.value - 1) == 3  # too small: fmi2Error (error state)
     assert f["fmi2FreeFMUstate"](c, ctypes.byref(state)) == 0 and not state.value
     assert f["fmi2SetFMUstate"](c, state) == 3  # a freed (NULL) state is refused
 
@@ -203,6 +241,13 @@ PIN_HOST = textwrap.dedent(
         binary = os.path.join(unzipped, "binaries", "linux64", md.coSimulation.modelIdentifier + ".so")
         return fmu, os.path.realpath(binary)
 
+    def inside(thread, function):
+        # The FMU's Python code runs in this interpreter, on the calling thread: its frame is that thread's.
+        frame = sys._current_frames().get(thread.ident)
+        while frame is not None and frame.f_code.co_name != function:
+            frame = frame.f_back
+        return frame is not None
+
     def mapped(library):
         with open("/proc/self/maps") as maps:
             return library in maps.read()
@@ -212,7 +257,8 @@ PIN_HOST = textwrap.dedent(
     in_a = threading.Thread(target=a.doStep, args=(0.0, 1e-3))
     in_b = threading.Thread(target=b.doStep, args=(0.0, 1e-3))
     in_a.start()
-    time.sleep(0.2)
+    while not inside(in_a, "do_step"):  # A is in its doStep, so holds SIGINT (a sign, not a sleep)
+        time.sleep(0.001)
     in_b.start()  # A's recorder is the action (A came first); B joins the hold
     in_a.join()  # A has left while B is still in
     a.terminate()

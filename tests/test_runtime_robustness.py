@@ -38,7 +38,10 @@ SCRIPT = textwrap.dedent(
             assert status == (3 if i % 3 == 1 else 0), (model, i, status)
             fmu._functions["fmi2GetReal"](fmu.component, (ctypes.c_uint * 3)(*list(vr.values())[:3]), 3,
                                           (ctypes.c_double * 3)())
-            fmu.terminate()
+            if i % 3 == 1:
+                fmu.reset()  # the error state: fmi2Terminate is not allowed there (FMI 2.0, 4.2.4)
+            else:
+                fmu.terminate()
             fmu.freeInstance()
             gc.collect()
     print("survived", flush=True)

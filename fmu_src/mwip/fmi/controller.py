@@ -11,10 +11,9 @@ from __future__ import annotations
 import traceback
 from typing import Any, ClassVar
 
-from pythonfmu.enums import Fmi2Status
-
 from ..core.params import PAPER_INITIAL_STATE, STATE, MwipParams
 from ..core.validation import nominal_model
+from .pythonfmu_api import Fmi2Status
 from .slave import MwipSlave
 from .variables import STATE_UNITS
 

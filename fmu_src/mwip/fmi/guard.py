@@ -23,14 +23,13 @@ from collections.abc import Callable
 from functools import partialmethod
 from typing import Any
 
-from pythonfmu.enums import Fmi2Status
-from pythonfmu.variables import Boolean as _Boolean
-from pythonfmu.variables import Integer as _Integer
-from pythonfmu.variables import Real as _Real
-from pythonfmu.variables import String as _String
-
 from .fast import read, write
 from .parameters import ParameterError
+from .pythonfmu_api import Boolean as _Boolean
+from .pythonfmu_api import Fmi2Status
+from .pythonfmu_api import Integer as _Integer
+from .pythonfmu_api import Real as _Real
+from .pythonfmu_api import String as _String
 
 
 def guard_getter(slave: Any, name: str, getter: Callable[[], Any]) -> Callable[[], Any]:
@@ -224,9 +223,10 @@ class GuardedAccess:
     def do_step(self, current_time: float, step_size: float) -> bool:
         """Advance one communication step (fmi2DoStep).
 
-        A step size that is not finite and > 0 is refused; any exception is
-        logged with its traceback. Both are a failed step: fmi2Error, never a
-        crash of the host.
+        Any exception is logged with its traceback: a failed step, fmi2Error,
+        never a crash of the host. A step size that is not finite and > 0 never
+        gets here: the runtime refuses it at the entry of fmi2DoStep, for every
+        slave (``src/mwip_cosim/runtime/fmi2_python.c``).
 
         Parameters
         ----------
@@ -242,13 +242,6 @@ class GuardedAccess:
         """
         if self._problems:
             self.log(f"cannot step: invalid parameters: {'; '.join(self._problems)}", Fmi2Status.error)
-            return False
-        if not (0.0 < step_size < math.inf and -math.inf < current_time < math.inf):  # nan compares False
-            self.log(
-                f"doStep(t={current_time!r}, h={step_size!r}) refused: the communication step must be finite "
-                "and > 0, the time finite",
-                Fmi2Status.error,
-            )
             return False
         try:
             return self.step(current_time, step_size)

@@ -15,10 +15,8 @@ import traceback
 from collections.abc import Mapping
 from typing import Any, ClassVar, TypeVar
 
-from pythonfmu import Fmi2Causality, Fmi2Variability
-from pythonfmu.enums import Fmi2Status
-
 from ..core.validation import PROBLEMS
+from .pythonfmu_api import Fmi2Causality, Fmi2Status, Fmi2Variability
 
 T = TypeVar("T")
 

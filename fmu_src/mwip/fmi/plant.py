@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-from pythonfmu import Fmi2Variability
-from pythonfmu.enums import Fmi2Status
-
 from ..core.components import PlantModel
 from ..core.params import PAPER_DISTURBANCE, PAPER_INITIAL_STATE, STATE, TRUE, MwipParams
+from .pythonfmu_api import Fmi2Status, Fmi2Variability
 from .slave import MwipSlave
 from .variables import STATE_UNITS
 

@@ -14,11 +14,10 @@ in ``build_core`` and steps it in ``step``. The concerns:
 
 from __future__ import annotations
 
-from pythonfmu import DefaultExperiment, Fmi2Slave
-
 from ..core.params import PAPER_STEP, PAPER_STOP_TIME
 from .guard import GuardedAccess
 from .parameters import ParameterStore
+from .pythonfmu_api import DefaultExperiment, Fmi2Slave
 from .state import FmuState
 from .variables import Variables
 

@@ -18,7 +18,7 @@ import json
 import traceback
 from typing import Any
 
-from pythonfmu.enums import Fmi2Status
+from .pythonfmu_api import Fmi2Status
 
 
 class FmuState:

@@ -17,11 +17,10 @@ from collections.abc import Callable, Sequence
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Boolean as _Boolean
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability
-from pythonfmu import Real as _Real
-
 from .guard import guard_getter, guard_input
+from .pythonfmu_api import Boolean as _Boolean
+from .pythonfmu_api import Fmi2Causality, Fmi2Initial, Fmi2Variability
+from .pythonfmu_api import Real as _Real
 
 #: SI base-unit exponents of every unit the MWIP FMUs use (FMI 2.0 spec, 2.2.2).
 UNITS: dict[str, dict[str, int]] = {

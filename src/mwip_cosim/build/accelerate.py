@@ -3,7 +3,8 @@
 Each FMU bundles its copy of :mod:`mwip` as Python source (``mwip_<model>_<tag>/``). When this
 accelerator is on, the build compiles that copy's core modules (:data:`COMPILED_MODULES`) with
 mypyc, in place: beside ``model.py`` lies ``model.cpython-311-x86_64-linux-gnu.so``, and one shared
-library ``<hash>__mypyc...so`` at the top of ``resources/`` holds the compiled code of them all.
+library in the package, ``mwip_<model>_<tag>/_compiled__mypyc.cpython-311-x86_64-linux-gnu.so``
+(:data:`LIBRARY`), holds the compiled code of them all.
 Python's importer takes an extension module before the source of the same name only where the
 extension's suffix is one of its own (``importlib.machinery.EXTENSION_SUFFIXES``): the build
 interpreter's version, ABI and platform. Every other Python (another version, another platform
@@ -11,8 +12,13 @@ of the cross-built runtimes) imports the ``.py`` files beside it, the same sourc
 second implementation: the compiled modules are compiled from the bundled files themselves, and
 ``tests/test_accelerate.py`` shows the two bit-identical.
 
-mypyc names the shared library by a hash of the module names. The module names hold the FMU's
-model and source tag, so every FMU and build has its own library, and one compile per FMU per build.
+Each compiled module imports the shared library by its full name. mypyc would name it by a hash of
+the module names, as a top-level module, which only ``sys.path`` could find; the build names it as a
+module of the FMU's package instead (mypyc's group name, which needs mypy 1.17), found through the
+package as every other module of the FMU is, and unique as the package's name is: one library per FMU
+and build. (mypyc derives the ``__file__`` of a compiled module that another one imports first from its
+library's folder, as if that were the import root: such a ``__file__`` names the package twice. Nothing
+reads it; the tracebacks of compiled code name the sources.)
 
 Floating point: mypyc turns the float arithmetic into C doubles, operation for operation. The C
 compiler is told not to contract ``a*b + c`` into a fused multiply-add (``-ffp-contract=off``),
@@ -43,6 +49,24 @@ COMPILED_MODULES = (
     "core/components",
     "fmi/fast",
 )
+
+#: The shared library of the compiled modules, a module of the FMU's package (mypyc's group name,
+#: to which mypyc adds ``__mypyc``).
+LIBRARY = "_compiled"
+
+#: The oldest mypy whose mypyc takes a group name (:data:`LIBRARY`).
+OLDEST_MYPY = (1, 17)
+
+#: The build script of the compile: mypyc's own (``python -m mypyc``), with the group name.
+SETUP = """from setuptools import setup
+
+from mypyc.build import mypycify
+
+setup(
+    name="mwip_compiled_core",
+    ext_modules=mypycify({paths!r}, opt_level={opt_level!r}, debug_level={debug_level!r}, group_name={group!r}),
+)
+"""
 
 #: Environment variable that switches the accelerator off (``0``): the FMUs bundle the sources only.
 ENVIRONMENT = "MWIP_COSIM_ACCELERATE"
@@ -85,6 +109,8 @@ def accelerator_mode() -> str:
     version = mypyc_version()
     if version is None:
         return "off (mypyc is not installed)"
+    if tuple(int(part) for part in version.split(".")[:2]) < OLDEST_MYPY:
+        return f"off (mypy {version} is older than {'.'.join(map(str, OLDEST_MYPY))}, whose mypyc takes a group name)"
     headers = Path(sysconfig.get_paths()["include"]) / "Python.h"
     if not headers.is_file():
         return f"off (Python's C headers are not installed: no {headers})"
@@ -113,7 +139,7 @@ def extension_suffix() -> str:
     return sysconfig.get_config_var("EXT_SUFFIX")
 
 
-def compile_core(staging: Path, package: str) -> list[Path]:
+def compile_core(staging: Path, package: str) -> Path:
     """Compile the core modules of the bundled copy ``staging/package`` in place with mypyc.
 
     Parameters
@@ -125,16 +151,15 @@ def compile_core(staging: Path, package: str) -> list[Path]:
 
     Returns
     -------
-    list of pathlib.Path
-        The files to bundle at the top of ``resources/`` beside the package: mypyc's shared library.
-        The per-module extensions are inside the package.
+    pathlib.Path
+        mypyc's shared library, in the package (:data:`LIBRARY`); the per-module extensions are beside
+        their sources.
 
     Raises
     ------
     BuildError
         If mypyc or the C compiler fails; the message ends with mypyc's output.
     """
-    before = set(staging.iterdir())
     sources = [f"{package}/{name}.py" for name in COMPILED_MODULES]
     # Its build directory (C sources, objects) is mypyc's own; only the extensions are kept.
     env = {
@@ -143,23 +168,31 @@ def compile_core(staging: Path, package: str) -> list[Path]:
         # same source tag.
         "CFLAGS": compile_flags()[1],
         "MYPY_CACHE_DIR": "build/.mypy",
-        # The generated C calls the C API: gcc -O1 runs it as fast as -O3 here, in two thirds of the compile.
-        "MYPYC_OPT_LEVEL": compile_flags()[0][2:],
-        "MYPYC_DEBUG_LEVEL": os.environ.get("MYPYC_DEBUG_LEVEL", "0"),
     }
+    build = staging / "build"
+    build.mkdir(exist_ok=True)
     # An explicit, empty mypy configuration: a user's (~/.config/mypy/config) must not change the build.
-    config = staging / "build" / "mypy.ini"
-    config.parent.mkdir(exist_ok=True)
+    config = build / "mypy.ini"
     config.write_text("[mypy]\n")
+    setup = build / "setup.py"
+    setup.write_text(
+        SETUP.format(
+            paths=["--config-file", str(config), *sources],
+            # The generated C calls the C API: gcc -O1 runs it as fast as -O3 here, in two thirds of the compile.
+            opt_level=compile_flags()[0][2:],
+            debug_level=os.environ.get("MYPYC_DEBUG_LEVEL", "0"),
+            group=f"{package}.{LIBRARY}",
+        )
+    )
     done = subprocess.run(
-        [sys.executable, "-m", "mypyc", "--config-file", str(config), *sources],
+        [sys.executable, str(setup), "build_ext", "--inplace"],
         cwd=staging,
         env=env,
         capture_output=True,
         text=True,
         check=False,
     )
-    shutil.rmtree(staging / "build", ignore_errors=True)
+    shutil.rmtree(build, ignore_errors=True)
     if done.returncode != 0:
         output = (done.stdout + done.stderr).strip().splitlines()
         raise BuildError(
@@ -168,10 +201,13 @@ def compile_core(staging: Path, package: str) -> list[Path]:
         )
     suffix = extension_suffix()
     missing = [name for name in COMPILED_MODULES if not (staging / package / f"{name}{suffix}").is_file()]
-    shared = [p for p in set(staging.iterdir()) - before if p.name.endswith(suffix)]
-    if missing or len(shared) != 1:
+    library = staging / package / f"{LIBRARY}__mypyc{suffix}"
+    if missing or not library.is_file():
         raise BuildError(f"{package}: mypyc left no extension for {missing or 'its shared library'}")
-    return shared
+    stray = [p.name for p in staging.iterdir() if p.name.endswith(suffix)]
+    if stray:
+        raise BuildError(f"{package}: mypyc left extensions outside the package, which no FMU import finds: {stray}")
+    return library
 
 
 def bundled_accelerator(names: list[str]) -> str:
@@ -198,7 +234,7 @@ def bundled_accelerator(names: list[str]) -> str:
     )
 
 
-def compile_cores(stages: list[tuple[Path, str]]) -> list[list[Path]]:
+def compile_cores(stages: list[tuple[Path, str]]) -> list[Path]:
     """:func:`compile_core` of several FMUs' copies at once, one compile per core of the machine.
 
     Parameters
@@ -209,7 +245,7 @@ def compile_cores(stages: list[tuple[Path, str]]) -> list[list[Path]]:
 
     Returns
     -------
-    list of list of pathlib.Path
+    list of pathlib.Path
         Per FMU, :func:`compile_core`'s shared library.
 
     Raises

@@ -29,6 +29,16 @@
  *   fmi_host calls PLANT N
  *       Cost of single calls on one instance: getReal of 4 outputs, setReal of 1 input, doStep,
  *       N of each; prints microseconds per call.
+ *   fmi_host states FMU DISCARD FATAL
+ *       The FMI 2.0 state machine, call by call: for every state S that the standard's call sequences
+ *       reach from a fresh instance, and every function F of the co-simulation API, a fresh instance
+ *       is driven to S, F is called with valid arguments, then a fixed set of probe calls. One line per
+ *       pair: "S F STATUS probe=ACCEPTED,... log=N | first line of F's first message" (STATUS "-" for
+ *       fmi2FreeInstance). stepFailed and fatal are reached by setting DISCARD / FATAL (var=value)
+ *       before fmi2DoStep; "-" leaves that state out (the project's FMUs never discard a step).
+ *   fmi_host short-threads FMU N
+ *       N short-lived threads, one after another, each one fmi2GetReal of theta_b on one initialized
+ *       instance; prints rss_before_kb= and rss_after_kb= (resident set, /proc/self/statm) and failed=.
  *
  * Every FMI status above Warning is printed as "status NAME = N"; the exit code is 0 when the
  * command ran to its end (the statuses are for the caller to judge), 1 on a usage or load error.
@@ -43,8 +53,10 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include "fmi2FunctionTypes.h"
+#include "model_description.h"
 
 typedef struct {
     void* handle;
@@ -79,36 +91,6 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
 
 static const fmi2CallbackFunctions CALLBACKS = {logger, calloc, free, NULL, NULL};
 
-static char* read_file(const char* path) {
-    FILE* f = fopen(path, "rb");
-    if (!f) return NULL;
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    char* text = malloc((size_t)n + 1);
-    if (text && fread(text, 1, (size_t)n, f) != (size_t)n) {
-        free(text);
-        text = NULL;
-    }
-    if (text) text[n] = '\0';
-    fclose(f);
-    return text;
-}
-
-/* The value of attribute `name` in the text from `from` on (to the end of that element). */
-static int attribute(const char* from, const char* name, char* out, size_t size) {
-    char key[128];
-    snprintf(key, sizeof key, " %s=\"", name);
-    const char* end = strchr(from, '>');
-    const char* p = strstr(from, key);
-    if (!p || (end && p > end)) return 0;
-    p += strlen(key);
-    const char* q = strchr(p, '"');
-    if (!q || (size_t)(q - p) >= size) return 0;
-    memcpy(out, p, (size_t)(q - p));
-    out[q - p] = '\0';
-    return 1;
-}
 
 /* The value reference of the variable `name`, or exits. */
 static fmi2ValueReference vr_of(const Fmu* fmu, const char* name) {
@@ -135,7 +117,7 @@ static void fmu_open(Fmu* fmu, const char* dir) {
     char path[4096];
     snprintf(fmu->dir, sizeof fmu->dir, "%s", dir);
     snprintf(path, sizeof path, "%s/modelDescription.xml", dir);
-    if (!fmu->xml) fmu->xml = read_file(path);
+    if (!fmu->xml) fmu->xml = read_text(path);
     if (!fmu->xml) {
         fprintf(stderr, "cannot read %s\n", path);
         exit(1);
@@ -308,10 +290,290 @@ static fmi2Component started(const Fmu* fmu, const char* name, int logging) {
     return c;
 }
 
+/* short-threads: one thread's life is one fmi2GetReal (a thread Python has not seen, each time). */
+typedef struct {
+    const Fmu* fmu;
+    fmi2Component c;
+    fmi2ValueReference vr;
+    int failed;
+} OneCall;
+
+static void* one_call(void* arg) {
+    OneCall* o = arg;
+    fmi2Real y;
+    o->failed += o->fmu->get_real(o->c, &o->vr, 1, &y) > fmi2Warning;
+    return NULL;
+}
+
+static long rss_kb(void) {
+    long size = 0, resident = 0;
+    FILE* f = fopen("/proc/self/statm", "r");
+    if (f && fscanf(f, "%ld %ld", &size, &resident) != 2) resident = 0;
+    if (f) fclose(f);
+    return resident * (sysconf(_SC_PAGESIZE) / 1024);
+}
+
+static int short_threads(const char* dir, int n) {
+    Fmu fmu = {0};
+    fmu_open(&fmu, dir);
+    OneCall o = {&fmu, started(&fmu, "instance", 0), vr_of(&fmu, "theta_b"), 0};
+    long before = rss_kb();
+    for (int k = 0; k < n; k++) {
+        pthread_t thread;
+        if (pthread_create(&thread, NULL, one_call, &o) != 0 || pthread_join(thread, NULL) != 0) {
+            printf("thread %d could not be run\n", k);
+            return 1;
+        }
+    }
+    printf("short-threads: %d rss_before_kb=%ld rss_after_kb=%ld failed=%d\n", n, before, rss_kb(), o.failed);
+    fmu.free_instance(o.c);
+    free(fmu.xml);
+    return 0;
+}
+
+/* states: the FMI 2.0 state machine, call by call (see the usage above). */
+static int sm_log_count;
+static char sm_log_first[512];
+
+/* Counts the messages of a call and keeps the first line of the first one. */
+static void sm_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                      fmi2String message, ...) {
+    (void)env, (void)name, (void)status, (void)category;
+    if (sm_log_count++ == 0) {
+        va_list args;
+        va_start(args, message);
+        vsnprintf(sm_log_first, sizeof sm_log_first, message, args);
+        va_end(args);
+        sm_log_first[strcspn(sm_log_first, "\n")] = '\0';
+    }
+}
+
+/* Every function of the co-simulation API that takes an instance. */
+typedef struct {
+    fmi2SetDebugLoggingTYPE* set_debug_logging;
+    fmi2GetIntegerTYPE* get_integer;
+    fmi2GetBooleanTYPE* get_boolean;
+    fmi2GetStringTYPE* get_string;
+    fmi2SetIntegerTYPE* set_integer;
+    fmi2SetBooleanTYPE* set_boolean;
+    fmi2SetStringTYPE* set_string;
+    fmi2GetFMUstateTYPE* get_state;
+    fmi2SetFMUstateTYPE* set_state;
+    fmi2FreeFMUstateTYPE* free_state;
+    fmi2SerializedFMUstateSizeTYPE* state_size;
+    fmi2SerializeFMUstateTYPE* serialize;
+    fmi2DeSerializeFMUstateTYPE* deserialize;
+    fmi2GetDirectionalDerivativeTYPE* directional_derivative;
+    fmi2SetRealInputDerivativesTYPE* set_input_derivatives;
+    fmi2GetRealOutputDerivativesTYPE* get_output_derivatives;
+    fmi2CancelStepTYPE* cancel_step;
+    fmi2GetStatusTYPE* get_status;
+    fmi2GetRealStatusTYPE* get_real_status;
+    fmi2GetIntegerStatusTYPE* get_integer_status;
+    fmi2GetBooleanStatusTYPE* get_boolean_status;
+    fmi2GetStringStatusTYPE* get_string_status;
+} SmApi;
+
+/* The states reached from a fresh instance, in the order of the standard's sequences. */
+static const char* const SM_STATES[] = {"instantiated", "initializationMode", "stepComplete", "stepFailed",
+                                        "terminated",   "error",              "fatal"};
+enum { SM_INSTANTIATED, SM_INIT, SM_COMPLETE, SM_FAILED, SM_TERMINATED, SM_ERROR, SM_FATAL, SM_STATE_COUNT };
+
+static const char* const SM_FUNCTIONS[] = {
+    "fmi2SetDebugLogging",          "fmi2SetupExperiment",         "fmi2EnterInitializationMode",
+    "fmi2ExitInitializationMode",   "fmi2Terminate",               "fmi2Reset",
+    "fmi2FreeInstance",             "fmi2GetReal",                 "fmi2GetInteger",
+    "fmi2GetBoolean",               "fmi2GetString",               "fmi2SetReal",
+    "fmi2SetInteger",               "fmi2SetBoolean",              "fmi2SetString",
+    "fmi2GetFMUstate",              "fmi2SetFMUstate",             "fmi2FreeFMUstate",
+    "fmi2SerializedFMUstateSize",   "fmi2SerializeFMUstate",       "fmi2DeSerializeFMUstate",
+    "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives", "fmi2GetRealOutputDerivatives",
+    "fmi2DoStep",                   "fmi2CancelStep",              "fmi2GetStatus",
+    "fmi2GetRealStatus",            "fmi2GetIntegerStatus",        "fmi2GetBooleanStatus",
+    "fmi2GetStringStatus",
+};
+#define SM_FUNCTION_COUNT ((int)(sizeof SM_FUNCTIONS / sizeof *SM_FUNCTIONS))
+
+/* The arguments a call needs: value references, and an FMU state (with its bytes) taken on the way. */
+typedef struct {
+    fmi2ValueReference out, in;
+    fmi2FMUstate saved;
+    fmi2Byte bytes[1 << 16];
+    size_t size;
+} SmArgs;
+
+/* "var=value" set with fmi2SetReal; the status. */
+static fmi2Status sm_set(const Fmu* fmu, fmi2Component c, const char* assignment) {
+    char name[256];
+    const char* eq = strchr(assignment, '=');
+    if (!eq || (size_t)(eq - assignment) >= sizeof name) return fmi2Error;
+    memcpy(name, assignment, (size_t)(eq - assignment));
+    name[eq - assignment] = '\0';
+    fmi2ValueReference vr = vr_of(fmu, name);
+    fmi2Real value = strtod(eq + 1, NULL);
+    return fmu->set_real(c, &vr, 1, &value);
+}
+
+/* Save an FMU state (and its bytes) in `a`; 0 if any call failed. */
+static int sm_save(const SmApi* api, fmi2Component c, SmArgs* a) {
+    return api->get_state(c, &a->saved) == fmi2OK && api->state_size(c, a->saved, &a->size) == fmi2OK &&
+           a->size <= sizeof a->bytes && api->serialize(c, a->saved, a->bytes, a->size) == fmi2OK;
+}
+
+/* Drive a fresh instance to state `s` by the standard's sequence, saving a state in instantiated (for
+ * the states before stepComplete) or in stepComplete (for the others). 0 if a call did not do as it must. */
+static int sm_drive(const Fmu* fmu, const SmApi* api, fmi2Component c, int s, const char* discard, const char* fatal,
+                    SmArgs* a) {
+    if (s < SM_COMPLETE && !sm_save(api, c, a)) return 0;
+    if (s == SM_INSTANTIATED) return 1;
+    if (fmu->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) != fmi2OK || fmu->enter(c) != fmi2OK) return 0;
+    if (s == SM_INIT) return 1;
+    if (fmu->exit_init(c) != fmi2OK || !sm_save(api, c, a)) return 0;
+    switch (s) {
+        case SM_FAILED:
+            return sm_set(fmu, c, discard) == fmi2OK && fmu->do_step(c, 0.0, 1e-3, fmi2True) == fmi2Discard;
+        case SM_TERMINATED: return fmu->terminate(c) == fmi2OK;
+        case SM_ERROR: return fmu->do_step(c, 0.0, -1.0, fmi2True) == fmi2Error; /* a refused step */
+        case SM_FATAL: return sm_set(fmu, c, fatal) == fmi2OK && fmu->do_step(c, 0.0, 1e-3, fmi2True) == fmi2Fatal;
+        default: return 1;
+    }
+}
+
+/* Function number `f` with valid arguments; -1 for fmi2FreeInstance (no status). */
+static int sm_call(const Fmu* fmu, const SmApi* api, fmi2Component c, int f, SmArgs* a) {
+    fmi2Real r = 0.0, dv = 1.0;
+    fmi2Integer i = 0, order = 1;
+    fmi2Boolean b = fmi2False;
+    fmi2String text = "";
+    fmi2Status status = fmi2OK;
+    fmi2FMUstate state = NULL;
+    size_t size = 0;
+    fmi2Byte out[1 << 16];
+    switch (f) {
+        case 0: return api->set_debug_logging(c, fmi2True, 0, NULL);
+        case 1: return fmu->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
+        case 2: return fmu->enter(c);
+        case 3: return fmu->exit_init(c);
+        case 4: return fmu->terminate(c);
+        case 5: return fmu->reset(c);
+        case 6: fmu->free_instance(c); return -1;
+        case 7: return fmu->get_real(c, &a->out, 1, &r);
+        case 8: return api->get_integer(c, &a->out, 0, &i); /* these FMUs have no Integer, Boolean or String */
+        case 9: return api->get_boolean(c, &a->out, 0, &b);
+        case 10: return api->get_string(c, &a->out, 0, &text);
+        case 11: return fmu->set_real(c, &a->in, 1, &r);
+        case 12: return api->set_integer(c, &a->in, 0, &i);
+        case 13: return api->set_boolean(c, &a->in, 0, &b);
+        case 14: return api->set_string(c, &a->in, 0, &text);
+        case 15:
+            status = api->get_state(c, &state);
+            if (state) api->free_state(c, &state);
+            return status;
+        case 16: return api->set_state(c, a->saved);
+        case 17: return api->free_state(c, &a->saved);
+        case 18: return api->state_size(c, a->saved, &size);
+        case 19: return api->serialize(c, a->saved, out, a->size);
+        case 20:
+            status = api->deserialize(c, a->bytes, a->size, &state);
+            if (state) api->free_state(c, &state);
+            return status;
+        case 21: return api->directional_derivative(c, &a->out, 1, &a->in, 1, &dv, &r);
+        case 22: return api->set_input_derivatives(c, &a->in, 1, &order, &dv);
+        case 23: return api->get_output_derivatives(c, &a->out, 1, &order, &r);
+        case 24: return fmu->do_step(c, 0.0, 1e-3, fmi2True);
+        case 25: return api->cancel_step(c);
+        case 26: return api->get_status(c, fmi2DoStepStatus, &status);
+        case 27: return api->get_real_status(c, fmi2LastSuccessfulTime, &r);
+        case 28: return api->get_integer_status(c, fmi2DoStepStatus, &i);
+        case 29: return api->get_boolean_status(c, fmi2Terminated, &b);
+        case 30: return api->get_string_status(c, fmi2PendingStatus, &text);
+        default: return fmi2Fatal;
+    }
+}
+
+/* The probe: which of these calls the instance then accepts (status below fmi2Error). The first five
+ * change nothing; fmi2Terminate comes last. Together they tell every state that can be reached apart. */
+static void sm_probe(const Fmu* fmu, const SmApi* api, fmi2Component c, char* out, size_t size) {
+    fmi2Real r = 0.0;
+    fmi2Boolean b;
+    fmi2ValueReference vr = 0;
+    const char* names[6] = {"fmi2SetupExperiment", "fmi2GetReal",         "fmi2SetReal",
+                            "fmi2GetBooleanStatus", "fmi2SetDebugLogging", "fmi2Terminate"};
+    fmi2Status statuses[6];
+    statuses[0] = fmu->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
+    statuses[1] = fmu->get_real(c, &vr, 0, &r);
+    statuses[2] = fmu->set_real(c, &vr, 0, &r);
+    statuses[3] = api->get_boolean_status(c, fmi2Terminated, &b);
+    statuses[4] = api->set_debug_logging(c, fmi2False, 0, NULL);
+    statuses[5] = fmu->terminate(c);
+    out[0] = '\0';
+    for (int k = 0; k < 6; k++) {
+        if (statuses[k] >= fmi2Error) continue;
+        size_t n = strlen(out);
+        snprintf(out + n, size - n, "%s%s", n ? "," : "", names[k]);
+    }
+    if (!out[0]) snprintf(out, size, "none");
+}
+
+static int state_table(const char* dir, const char* discard, const char* fatal) {
+    static const fmi2CallbackFunctions counting = {sm_logger, calloc, free, NULL, NULL};
+    Fmu fmu = {0};
+    fmu_open(&fmu, dir);
+    SmApi api = {
+        need(fmu.handle, "fmi2SetDebugLogging"), need(fmu.handle, "fmi2GetInteger"),
+        need(fmu.handle, "fmi2GetBoolean"), need(fmu.handle, "fmi2GetString"),
+        need(fmu.handle, "fmi2SetInteger"), need(fmu.handle, "fmi2SetBoolean"),
+        need(fmu.handle, "fmi2SetString"), need(fmu.handle, "fmi2GetFMUstate"),
+        need(fmu.handle, "fmi2SetFMUstate"), need(fmu.handle, "fmi2FreeFMUstate"),
+        need(fmu.handle, "fmi2SerializedFMUstateSize"), need(fmu.handle, "fmi2SerializeFMUstate"),
+        need(fmu.handle, "fmi2DeSerializeFMUstate"), need(fmu.handle, "fmi2GetDirectionalDerivative"),
+        need(fmu.handle, "fmi2SetRealInputDerivatives"), need(fmu.handle, "fmi2GetRealOutputDerivatives"),
+        need(fmu.handle, "fmi2CancelStep"), need(fmu.handle, "fmi2GetStatus"),
+        need(fmu.handle, "fmi2GetRealStatus"), need(fmu.handle, "fmi2GetIntegerStatus"),
+        need(fmu.handle, "fmi2GetBooleanStatus"), need(fmu.handle, "fmi2GetStringStatus"),
+    };
+    static SmArgs a;
+    a.out = vr_of(&fmu, "theta_w");
+    a.in = vr_of(&fmu, "u");
+    int bad = 0;
+    for (int s = 0; s < SM_STATE_COUNT; s++) {
+        if ((s == SM_FAILED && strcmp(discard, "-") == 0) || (s == SM_FATAL && strcmp(fatal, "-") == 0)) continue;
+        for (int f = 0; f < SM_FUNCTION_COUNT; f++) {
+            sm_log_count = 0;
+            fmi2Component c = fmu.instantiate("sm", fmi2CoSimulation, fmu.guid, fmu.resources, &counting, fmi2False,
+                                              fmi2False);
+            a.saved = NULL;
+            if (!c || !sm_drive(&fmu, &api, c, s, discard, fatal, &a)) {
+                printf("%s %s drive failed: %s\n", SM_STATES[s], SM_FUNCTIONS[f], sm_log_count ? sm_log_first : "");
+                bad = 1;
+                if (c) fmu.free_instance(c);
+                continue;
+            }
+            sm_log_count = 0;
+            sm_log_first[0] = '\0';
+            int status = sm_call(&fmu, &api, c, f, &a);
+            int count = sm_log_count;
+            char first[sizeof sm_log_first], probe[256] = "freed";
+            memcpy(first, sm_log_first, sizeof first);
+            if (status >= 0) {
+                sm_probe(&fmu, &api, c, probe, sizeof probe);
+                if (a.saved) api.free_state(c, &a.saved);
+                fmu.free_instance(c);
+                printf("%s %s %d probe=%s log=%d | %s\n", SM_STATES[s], SM_FUNCTIONS[f], status, probe, count, first);
+            } else {
+                printf("%s %s - probe=%s log=%d | %s\n", SM_STATES[s], SM_FUNCTIONS[f], probe, count, first);
+            }
+        }
+    }
+    printf("states: %s\n", bad ? "a drive failed" : "done");
+    free(fmu.xml);
+    return 0;
+}
+
 int main(int argc, char** argv) {
     setvbuf(stdout, NULL, _IOLBF, 0);
     if (argc < 3) {
-        fprintf(stderr, "usage: fmi_host loop|threads|race|run|init|step|cycles|reload|calls ... (see fmi_host.c)\n");
+        fprintf(stderr, "usage: fmi_host loop|threads|race|run|init|step|cycles|reload|calls|short-threads|states ... (see fmi_host.c)\n");
         return 1;
     }
     const char* mode = argv[1];
@@ -361,6 +623,7 @@ int main(int argc, char** argv) {
         printf("fmi2DoStep returned %d\n", (int)fmu.do_step(c, 0.0, 1e-3, fmi2True));
         fmu.free_instance(c);
         printf("freed\n");
+        free(fmu.xml);
         return 0;
     }
     if (strcmp(mode, "run") == 0 && argc >= 6) {
@@ -381,6 +644,7 @@ int main(int argc, char** argv) {
         fmu.terminate(c);
         fmu.free_instance(c);
         printf("late_max_abs=%.17g end=%.17g failed=%d\n", late, y, bad);
+        free(fmu.xml);
         return 0;
     }
     if (strcmp(mode, "step") == 0 && argc >= 4) {
@@ -395,6 +659,7 @@ int main(int argc, char** argv) {
         printf("fmi2DoStep after reset returned %d\n", (int)fmu.do_step(c, 0.0, 1e-3, fmi2True));
         fmu.free_instance(c);
         printf("freed\n");
+        free(fmu.xml);
         return 0;
     }
     if ((strcmp(mode, "cycles") == 0 || strcmp(mode, "reload") == 0) && argc >= 4) {
@@ -407,6 +672,7 @@ int main(int argc, char** argv) {
             if (reload) fmu_close(&fmu);
         }
         printf("%s: %d of %d, %d failed steps\n", mode, n, n, failures);
+        free(fmu.xml);
         return 0;
     }
     if (strcmp(mode, "calls") == 0 && argc >= 4) {
@@ -427,8 +693,11 @@ int main(int argc, char** argv) {
         for (int k = 0; k < n; k++) fmu.do_step(c, k * 1e-3, 1e-3, fmi2True);
         printf("doStep_us=%.4f\n", (now() - t0) / n * 1e6);
         fmu.free_instance(c);
+        free(fmu.xml);
         return 0;
     }
+    if (strcmp(mode, "short-threads") == 0 && argc >= 4) return short_threads(argv[2], atoi(argv[3]));
+    if (strcmp(mode, "states") == 0 && argc >= 5) return state_table(argv[2], argv[3], argv[4]);
     fprintf(stderr, "unknown command or missing arguments: %s\n", mode);
     return 1;
 }

@@ -318,11 +318,14 @@ class Instance:
             raise CosimError(f"{self.name}: initialization failed{errors}")
 
     def free(self) -> None:
-        """Terminate and free the instance and remove its unpacked FMU, once; never raises."""
+        """Terminate (unless it failed with an error) and free the instance and its unpacked FMU, once; never raises."""
         if not self.freed:
             self.freed = True
             try:
-                self.fmu.terminate()
+                # Not after an fmi2Error (which comes with a logged error): FMI 2.0's state machine
+                # (4.2.4) allows no fmi2Terminate there, and an FMU on this project's runtime says so.
+                if not any(r.instance == self.name and r.status >= 3 for r in self.log):
+                    self.fmu.terminate()
             except Exception:  # a failed instance may refuse to terminate; it is freed all the same
                 pass
             try:

@@ -9,7 +9,8 @@
  *   status; do_step's True/False: OK/Discard, pythonfmu's convention; False from any other method:
  *   Error) combined with the highest
  *   status the slave logged during the call. A Python exception is fmi2Error, with its traceback in
- *   the log; the instance stays usable (fmi2Reset, fmi2FreeInstance) and nothing is released twice.
+ *   the log; the instance goes to the error state, from which fmi2SetFMUstate, fmi2Reset and
+ *   fmi2FreeInstance lead on, and nothing is released twice.
  * - Log. The slave's messages are forwarded after every call. Warnings and errors always reach the
  *   host's logger; the others only with logging on (fmi2Instantiate's loggingOn, or the categories
  *   of fmi2SetDebugLogging).
@@ -20,11 +21,22 @@
  *   would otherwise raise KeyboardInterrupt inside the slave, mid-step. Held back, it arrives when
  *   the call returns, in the host's own code. Get/Set calls are short and not held (holding costs
  *   two system calls).
+ * - Call order. The co-simulation state machine of FMI 2.0 (section 4.2.4) is checked at the entry of
+ *   every call, and fmi2Error / fmi2Fatal move the instance to the error / fatal state (see "the
+ *   state machine" below). A step size that is not finite and > 0 is refused here, before the slave.
+ * - FMU state. A state holds the slave's state and the runtime's own: the state-machine state,
+ *   fmi2LastSuccessfulTime and fmi2Terminated; serialised, the runtime's fields are a versioned
+ *   header before the slave's bytes (see "FMU state" below).
+ * - Exit. After the host's interpreter has been finalized (a Python host whose FMI objects are
+ *   destroyed at its exit), fmi2Terminate, fmi2FreeInstance and fmi2FreeFMUstate only free the C
+ *   parts and return quietly: there is nothing left to run. Other calls are fmi2Error with why.
  *
  * The FMU's resources/runtime.txt names the slave (module=, class=), the FMU's GUID (guid=) and the
  * build interpreter's libpython (libpython=), which a host without Python loads (python_abi.c).
  */
+#include <math.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -34,6 +46,77 @@
 
 #define RUNTIME_FILE "runtime.txt"
 #define STATE_MAGIC 0x4d574950u /* "MWIP": an FMU state handle of this runtime */
+
+/* -- the state machine ---------------------------------------------------------------------------
+ *
+ * The states of FMI 2.0 (section 4.2.4) for co-simulation, one bit each, in one field of the
+ * instance: the states a function is allowed in are a mask, tested once at its entry, as in the
+ * Modelica Reference-FMUs (src/fmi2Functions.c). The masks below are the standard's table (FMI 2.0
+ * section 4.2.4; an "x" and a numbered condition alike: the conditions on the variable are the
+ * slave's to check, e.g. a fixed parameter set after initialization). Where the standard leaves room:
+ *
+ * - A call outside its states returns fmi2Error with one message naming the call and the state, and
+ *   changes nothing, the state included (the Reference-FMUs move to terminated): a host's mistake
+ *   does not cost it the instance.
+ * - Any other call that returns fmi2Error moves the instance to error, fmi2Fatal to fatal (section
+ *   2.1.3: "the simulation cannot be continued"); from error, fmi2SetFMUstate, fmi2Reset and
+ *   fmi2FreeInstance are the ways on, and the getters are allowed for debugging.
+ * - fmi2FreeInstance frees in every state, fatal included (the table allows it in none after
+ *   fmi2Fatal): it returns nothing, so a refusal could only leak the instance. The Reference-FMUs
+ *   free in every state too.
+ * - fmi2GetStatus/fmi2Get*Status of a kind this FMU has no value for is fmi2Discard, as section
+ *   2.1.3 says ("the slave is not able to return the required status information"), not an error.
+ * - stepInProgress and stepCanceled are never reached: fmi2DoStep is synchronous
+ *   (canRunAsynchronuously="false") and never returns fmi2Pending; fmi2CancelStep is therefore
+ *   always outside its states.
+ */
+enum {
+    ST_INSTANTIATED = 1u << 0,
+    ST_INITIALIZATION_MODE = 1u << 1,
+    ST_STEP_COMPLETE = 1u << 2,
+    ST_STEP_IN_PROGRESS = 1u << 3,
+    ST_STEP_FAILED = 1u << 4,
+    ST_STEP_CANCELED = 1u << 5,
+    ST_TERMINATED = 1u << 6,
+    ST_ERROR = 1u << 7,
+    ST_FATAL = 1u << 8,
+    ST_COUNT = 9
+};
+
+static const char* const STATE_NAMES[ST_COUNT] = {
+    "instantiated", "initializationMode", "stepComplete", "stepInProgress", "stepFailed",
+    "stepCanceled", "terminated", "error", "fatal",
+};
+
+/* The states that allow fmi2Reset, fmi2FreeInstance and the FMU-state calls: all but fatal and stepInProgress. */
+#define MASK_LIVE                                                                                            \
+    (ST_INSTANTIATED | ST_INITIALIZATION_MODE | ST_STEP_COMPLETE | ST_STEP_FAILED | ST_STEP_CANCELED | \
+     ST_TERMINATED | ST_ERROR)
+#define MASK_SET_DEBUG_LOGGING (MASK_LIVE | ST_STEP_IN_PROGRESS)
+#define MASK_SETUP_EXPERIMENT ST_INSTANTIATED
+#define MASK_ENTER_INITIALIZATION_MODE ST_INSTANTIATED
+#define MASK_EXIT_INITIALIZATION_MODE ST_INITIALIZATION_MODE
+#define MASK_TERMINATE (ST_STEP_COMPLETE | ST_STEP_FAILED)
+#define MASK_RESET MASK_LIVE
+/* fmi2Get{Real,Integer,Boolean,String}, fmi2GetDirectionalDerivative */
+#define MASK_GET (MASK_LIVE & ~ST_INSTANTIATED)
+/* fmi2Set{Real,Integer,Boolean,String}, fmi2SetRealInputDerivatives */
+#define MASK_SET (ST_INSTANTIATED | ST_INITIALIZATION_MODE | ST_STEP_COMPLETE)
+/* fmi2Get/Set/FreeFMUstate, fmi2SerializedFMUstateSize, fmi2SerializeFMUstate, fmi2DeSerializeFMUstate */
+#define MASK_FMU_STATE MASK_LIVE
+#define MASK_GET_REAL_OUTPUT_DERIVATIVES (MASK_GET & ~ST_INITIALIZATION_MODE)
+#define MASK_DO_STEP ST_STEP_COMPLETE
+#define MASK_CANCEL_STEP ST_STEP_IN_PROGRESS
+#define MASK_GET_STATUS (ST_STEP_COMPLETE | ST_STEP_IN_PROGRESS | ST_STEP_FAILED | ST_TERMINATED)
+
+/* The serialised FMU state: this header, then the slave's bytes. Little-endian whatever the machine,
+ * so that the bytes mean the same on every platform the FMU runs on. */
+#define SERIAL_MAGIC "MWIPstat"
+#define SERIAL_MAGIC_SIZE 8
+#define SERIAL_VERSION 1u
+/* magic[8], version (u16), state (u16, an ST_ bit's index), terminated (u8), 3 zero bytes,
+ * last_successful_time (IEEE 754 double as u64), length of the slave's bytes (u64). */
+#define SERIAL_HEADER_SIZE 32
 
 enum Method {
     M_GET_REAL, M_GET_INTEGER, M_GET_BOOLEAN, M_GET_STRING,
@@ -49,6 +132,8 @@ static const char* const METHOD_NAMES[M_COUNT] = {
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step", "terminate",
     "_get_fmu_state", "_set_fmu_state", "_fmu_state_to_bytes", "_fmu_state_from_bytes",
 };
+
+typedef struct StateBox StateBox;
 
 typedef struct {
     char* name;
@@ -69,15 +154,25 @@ typedef struct {
     PyObject* refs[M_COUNT];
     fmi2ValueReference* refs_vr[M_COUNT];
     size_t refs_n[M_COUNT];
-    fmi2Real last_successful_time;
-    int terminated;
+    unsigned state;    /* the state machine's state: one ST_ bit */
+    fmi2Real last_successful_time; /* fmi2LastSuccessfulTime */
+    int terminated;    /* fmi2Terminated: the slave discarded a step and cannot go on */
+    StateBox* states;  /* the FMU states of this instance not freed yet: fmi2FreeInstance frees them */
 } Instance;
 
-typedef struct {
+/* An FMU state: the slave's, and the instance's fields that fmi2Get*Status and the state machine report.
+ * Each is in the list of the instance that made it, so that fmi2FreeInstance frees what the host could
+ * not (fmi2FreeFMUstate is not allowed after fmi2Fatal) or did not. */
+struct StateBox {
     unsigned magic;
+    Instance* owner;
+    StateBox *prev, *next;
     PyObject* state;
-    PyObject* bytes; /* the serialised state, computed once */
-} StateBox;
+    PyObject* bytes; /* the slave's serialised state, computed once */
+    unsigned machine; /* Instance.state */
+    fmi2Real last_successful_time;
+    int terminated;
+};
 
 static PyObject* traceback_format = NULL; /* traceback.format_exception, looked up once */
 
@@ -140,6 +235,33 @@ static void runtime_log(const Instance* in, fmi2Status status, const char* forma
 }
 
 static fmi2Status worst(fmi2Status a, fmi2Status b) { return a > b ? a : b; }
+
+/* -- the state machine's checks and transitions ----------------------------------------------- */
+
+static const char* state_name(unsigned state) {
+    for (int i = 0; i < ST_COUNT; i++)
+        if (state == 1u << i) return STATE_NAMES[i];
+    return "unknown";
+}
+
+/* A call outside its states (its mask did not match): fmi2Error with one message; nothing changes. */
+static fmi2Status out_of_order(const Instance* in, const char* call) {
+    const char* way = in->state == ST_ERROR   ? " (after fmi2Error: fmi2SetFMUstate, fmi2Reset or fmi2FreeInstance)"
+                      : in->state == ST_FATAL ? " (after fmi2Fatal: fmi2FreeInstance only)"
+                                              : "";
+    runtime_log(in, fmi2Error, "%s: not allowed in state %s%s, FMI 2.0 section 4.2.4; nothing was changed", call,
+                state_name(in->state), way);
+    return fmi2Error;
+}
+
+/* The end of a call that returned `status`: fmi2Error moves the instance to error, fmi2Fatal to fatal,
+ * anything else to `next` (0: where it is). Returns `status`. */
+static fmi2Status settle(Instance* in, fmi2Status status, unsigned next) {
+    if (status == fmi2Error) in->state = ST_ERROR;
+    else if (status >= fmi2Fatal) in->state = ST_FATAL;
+    else if (next) in->state = next;
+    return status;
+}
 
 /* str(obj) as UTF-8 into a malloc'ed string (NULL on failure, with the Python error cleared). */
 static char* utf8(PyObject* obj) {
@@ -259,14 +381,74 @@ static int set_kwarg(PyObject* kwargs, const char* key, PyObject* value) {
     return rc;
 }
 
+/* obj.name(a) or obj.name(a, b) (b NULL: one argument), arguments borrowed: a new reference, or NULL
+ * with the exception set. */
+static PyObject* call_method(PyObject* obj, const char* name, PyObject* a, PyObject* b) {
+    PyObject* method = py.PyObject_GetAttrString(obj, name);
+    PyObject* args = method ? py.PyTuple_New(b ? 2 : 1) : NULL;
+    PyObject* result = NULL;
+    if (args) {
+        py.Py_IncRef(a);
+        py.PyTuple_SetItem(args, 0, a);
+        if (b) {
+            py.Py_IncRef(b);
+            py.PyTuple_SetItem(args, 1, b);
+        }
+        result = py.PyObject_CallObject(method, args);
+    }
+    if (args) py.Py_DecRef(args);
+    if (method) py.Py_DecRef(method);
+    return result;
+}
+
+/*
+ * The entry module (runtime.txt's module=), loaded without touching the host's sys.path: the one in
+ * sys.modules if an instance of this FMU (or of one built from the same sources: it has the same
+ * name) loaded it already, else resources/<module>.py loaded by its location
+ * (importlib.util.spec_from_file_location, module_from_spec, exec_module) and then registered under
+ * its name. The build's entry script loads the FMU's own package the same way. An FMU so adds to a
+ * Python host only modules of its own unique names, and never takes one of the host's for its own or
+ * gives the host one of its own (its copy of pythonfmu is in its package): a folder of the FMU on
+ * sys.path would do both, and stay there after the FMU's folder is deleted.
+ * Registered after it ran, not before: nothing imports the entry module by its name while it runs,
+ * and a failed load leaves nothing behind. Two threads that load it at once both run it; the first to
+ * register it wins (dict.setdefault), and both get the package's modules from the import system.
+ * A new reference, or NULL with a Python exception set (or none if out of memory); GIL held.
+ */
+static PyObject* load_entry_module(const Instance* in) {
+    PyObject* modules = py.PySys_GetObject("modules"); /* borrowed */
+    PyObject* name = modules ? py.PyUnicode_FromString(in->module) : NULL;
+    if (!name) return NULL;
+    PyObject* found = call_method(modules, "get", name, NULL);
+    if (found != py.None) {
+        py.Py_DecRef(name);
+        return found;
+    }
+    py.Py_DecRef(found);
+    size_t size = strlen(in->resources) + strlen(in->module) + sizeof "/.py";
+    char* file = malloc(size);
+    PyObject* location = NULL;
+    if (file) {
+        snprintf(file, size, "%s/%s.py", in->resources, in->module);
+        location = py.PyUnicode_FromString(file);
+        free(file);
+    }
+    PyObject* util = location ? py.PyImport_ImportModule("importlib.util") : NULL;
+    PyObject* spec = util ? call_method(util, "spec_from_file_location", name, location) : NULL;
+    PyObject* module = spec ? call_method(util, "module_from_spec", spec, NULL) : NULL;
+    PyObject* loader = module ? py.PyObject_GetAttrString(spec, "loader") : NULL;
+    PyObject* ran = loader ? call_method(loader, "exec_module", module, NULL) : NULL;
+    PyObject* entry = ran ? call_method(modules, "setdefault", name, module) : NULL;
+    PyObject* owned[] = {ran, loader, module, spec, util, location, name};
+    for (size_t i = 0; i < sizeof owned / sizeof owned[0]; i++)
+        if (owned[i]) py.Py_DecRef(owned[i]);
+    return entry;
+}
+
 /* The slave, constructed from the class as pythonfmu's runtime does (keyword arguments
  * instance_name, resources, visible), with its bound methods and log queue; GIL held. */
 static int construct_slave_objects(Instance* in, PyObject* resources) {
-    PyObject* path = py.PySys_GetObject("path"); /* borrowed */
-    if (!path) return -1;
-    int present = py.PySequence_Contains(path, resources);
-    if (present < 0 || (!present && py.PyList_Insert(path, 0, resources) < 0)) return -1;
-    PyObject* module = py.PyImport_ImportModule(in->module);
+    PyObject* module = load_entry_module(in);
     if (!module) return -1;
     PyObject* cls = py.PyObject_GetAttrString(module, in->class_name);
     py.Py_DecRef(module);
@@ -274,9 +456,8 @@ static int construct_slave_objects(Instance* in, PyObject* resources) {
     PyObject* args = py.PyTuple_New(0);
     PyObject* kwargs = py.PyDict_New();
     int rc = -1;
-    py.Py_IncRef(resources);
     if (args && kwargs && set_kwarg(kwargs, "instance_name", py.PyUnicode_FromString(in->name)) == 0 &&
-        set_kwarg(kwargs, "resources", resources) == 0 &&
+        set_kwarg(kwargs, "resources", (py.Py_IncRef(resources), resources)) == 0 &&
         set_kwarg(kwargs, "visible", py.PyBool_FromLong(in->visible)) == 0) {
         in->slave = py.PyObject_Call(cls, args, kwargs);
         rc = in->slave ? 0 : -1;
@@ -462,7 +643,10 @@ static int read_runtime_file(const char* resources, RuntimeFile* rf, char* error
     return 0;
 }
 
+static void drop_states(Instance* in, int python);
+
 static void free_instance(Instance* in) {
+    drop_states(in, 0);
     for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
     free(in->categories);
     free(in->name);
@@ -529,39 +713,62 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free_instance(in);
         return NULL;
     }
+    in->state = ST_INSTANTIATED;
     return in;
 }
 
+/* After the host's interpreter has been finalized its objects are gone, freed with it: forget them
+ * (no Py_DecRef, which would touch freed memory) and free the C parts that went with them. */
+static void forget_slave(Instance* in) {
+    for (int i = 0; i < M_COUNT; i++) {
+        free(in->refs_vr[i]);
+        in->methods[i] = in->refs[i] = NULL;
+        in->refs_vr[i] = NULL;
+        in->refs_n[i] = 0;
+    }
+    in->queue = in->slave = in->strings = NULL;
+}
+
+/* In every state (see the state machine above); quiet after the interpreter's finalization. */
 void fmi2FreeInstance(fmi2Component c) {
     Instance* in = c;
     if (!in) return;
-    /* After the host's interpreter has been finalized its objects are gone: nothing to release. */
     if (py.Py_IsInitialized()) {
         PyGILState_STATE gil = python_enter_held();
         drain(in);
         release_slave(in);
+        drop_states(in, 1);
         python_leave_held(gil);
+    } else {
+        forget_slave(in);
     }
     free_instance(in);
 }
 
-/* The common head of every call on an instance: a live instance and a live interpreter. */
-#define BEGIN_CALL(call)                                                                        \
+/* The interpreter is gone (the host finalized it): fmi2Error, with why. */
+static fmi2Status finalized(Instance* in, const char* call) {
+    runtime_log(in, fmi2Error, "%s: the Python interpreter has been finalized", call);
+    return settle(in, fmi2Error, 0);
+}
+
+/* The common head of every call on an instance: a live instance in one of the states `mask` allows
+ * (checked first: a call out of order changes nothing), a live interpreter, a slave. */
+#define BEGIN_CALL(call, mask)                                                                  \
     Instance* in = c;                                                                           \
     if (!in) return fmi2Error;                                                                  \
+    if (!(in->state & (mask))) return out_of_order(in, call);                                   \
+    if (!py.Py_IsInitialized()) return finalized(in, call);                                     \
     if (!in->slave) {                                                                           \
         runtime_log(in, fmi2Error, "%s: the instance has no slave (a failed fmi2Reset)", call); \
-        return fmi2Error;                                                                       \
-    }                                                                                           \
-    if (!py.Py_IsInitialized()) {                                                               \
-        runtime_log(in, fmi2Error, "%s: the Python interpreter has been finalized", call);      \
-        return fmi2Error;                                                                       \
+        return settle(in, fmi2Error, 0);                                                        \
     }
 
+/* No Python: allowed after the interpreter's finalization too. */
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[]) {
     Instance* in = c;
     if (!in) return fmi2Error;
+    if (!(in->state & MASK_SET_DEBUG_LOGGING)) return out_of_order(in, "fmi2SetDebugLogging");
     for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
     free(in->categories);
     in->categories = NULL;
@@ -569,7 +776,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     in->logging_on = loggingOn ? 1 : 0;
     if (loggingOn && nCategories > 0 && categories) {
         in->categories = calloc(nCategories, sizeof(char*));
-        if (!in->categories) return fmi2Error;
+        if (!in->categories) return settle(in, fmi2Error, 0);
         in->n_categories = nCategories;
         for (size_t i = 0; i < nCategories; i++) {
             in->categories[i] = copy(categories[i] ? categories[i] : "");
@@ -582,7 +789,12 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-    BEGIN_CALL("fmi2SetupExperiment")
+    BEGIN_CALL("fmi2SetupExperiment", MASK_SETUP_EXPERIMENT)
+    if (!isfinite(startTime)) { /* it becomes fmi2LastSuccessfulTime, which a serialised state must carry */
+        runtime_log(in, fmi2Error, "fmi2SetupExperiment(startTime=%.17g) refused: the start time must be finite",
+                    startTime);
+        return settle(in, fmi2Error, 0);
+    }
     PyGILState_STATE gil = python_enter_held();
     PyObject* start = py.PyFloat_FromDouble(startTime);
     PyObject* stop = stopTimeDefined ? py.PyFloat_FromDouble(stopTime) : (py.Py_IncRef(py.None), py.None);
@@ -604,36 +816,48 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     if (result) py.Py_DecRef(result);
     status = worst(status, drain(in));
     python_leave_held(gil);
-    in->last_successful_time = startTime;
-    return status;
+    if (status < fmi2Error) in->last_successful_time = startTime;
+    return settle(in, status, 0);
 }
 
-/* A method without arguments, SIGINT held back (initialization, terminate). */
-static fmi2Status call_plain(fmi2Component c, enum Method m, const char* call) {
-    BEGIN_CALL(call)
+/* A method without arguments, SIGINT held back (initialization, terminate), allowed in `mask`; on
+ * success the instance goes to `next`. */
+static fmi2Status call_plain(fmi2Component c, enum Method m, const char* call, unsigned mask, unsigned next) {
+    BEGIN_CALL(call, mask)
     PyGILState_STATE gil = python_enter_held();
     fmi2Status status = invoke(in, m, NULL, NULL, NULL, 0);
     python_leave_held(gil);
-    return status;
+    return settle(in, status, next);
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    return call_plain(c, M_ENTER_INITIALIZATION_MODE, "fmi2EnterInitializationMode");
+    return call_plain(c, M_ENTER_INITIALIZATION_MODE, "fmi2EnterInitializationMode", MASK_ENTER_INITIALIZATION_MODE,
+                      ST_INITIALIZATION_MODE);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    return call_plain(c, M_EXIT_INITIALIZATION_MODE, "fmi2ExitInitializationMode");
+    return call_plain(c, M_EXIT_INITIALIZATION_MODE, "fmi2ExitInitializationMode", MASK_EXIT_INITIALIZATION_MODE,
+                      ST_STEP_COMPLETE);
 }
 
-fmi2Status fmi2Terminate(fmi2Component c) { return call_plain(c, M_TERMINATE, "fmi2Terminate"); }
+/* After the interpreter's finalization (a Python host destroying its FMI objects at exit, as
+ * libcosimpy does), a quiet fmi2OK: the slave is gone with the interpreter, nothing is left to run. */
+fmi2Status fmi2Terminate(fmi2Component c) {
+    Instance* in = c;
+    if (in && (in->state & MASK_TERMINATE) && !py.Py_IsInitialized()) {
+        forget_slave(in);
+        in->state = ST_TERMINATED;
+        return fmi2OK;
+    }
+    return call_plain(c, M_TERMINATE, "fmi2Terminate", MASK_TERMINATE, ST_TERMINATED);
+}
 
+/* A new slave; instantiated again, fmi2LastSuccessfulTime and fmi2Terminated cleared. */
 fmi2Status fmi2Reset(fmi2Component c) {
     Instance* in = c;
     if (!in) return fmi2Error;
-    if (!py.Py_IsInitialized()) {
-        runtime_log(in, fmi2Error, "fmi2Reset: the Python interpreter has been finalized");
-        return fmi2Error;
-    }
+    if (!(in->state & MASK_RESET)) return out_of_order(in, "fmi2Reset");
+    if (!py.Py_IsInitialized()) return finalized(in, "fmi2Reset");
     PyGILState_STATE gil = python_enter_held();
     if (in->slave) drain(in);
     release_slave(in);
@@ -642,7 +866,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     python_leave_held(gil);
     in->last_successful_time = 0.0;
     in->terminated = 0;
-    return status;
+    return settle(in, status, ST_INSTANTIATED);
 }
 
 /* -- values ----------------------------------------------------------------------------------- */
@@ -650,17 +874,17 @@ fmi2Status fmi2Reset(fmi2Component c) {
 enum Kind { K_REAL, K_INTEGER, K_BOOLEAN, K_STRING };
 
 /* BEGIN_CALL of a call on `nvr` values: none is success at once, NULL arrays are an error. */
-#define BEGIN_VALUES_CALL(call, values)                                           \
-    BEGIN_CALL(call)                                                              \
+#define BEGIN_VALUES_CALL(call, values, mask)                                     \
+    BEGIN_CALL(call, mask)                                                        \
     if (nvr == 0) return fmi2OK;                                                  \
     if (!vr || !(values)) {                                                       \
         runtime_log(in, fmi2Error, "%s: NULL value references or values", call);  \
-        return fmi2Error;                                                         \
+        return settle(in, fmi2Error, 0);                                          \
     }
 
 static fmi2Status get_values(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, void* out, enum Kind kind,
                              enum Method m, const char* call) {
-    BEGIN_VALUES_CALL(call, out)
+    BEGIN_VALUES_CALL(call, out, MASK_GET)
     PyGILState_STATE gil = python_enter();
     PyObject* result = NULL;
     PyObject* refs = vr_tuple(in, m, vr, nvr);
@@ -703,12 +927,12 @@ static fmi2Status get_values(fmi2Component c, const fmi2ValueReference vr[], siz
         py.Py_DecRef(result);
     }
     python_leave(gil);
-    return status;
+    return settle(in, status, 0);
 }
 
 static fmi2Status set_values(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const void* values,
                              enum Kind kind, enum Method m, const char* call) {
-    BEGIN_VALUES_CALL(call, values)
+    BEGIN_VALUES_CALL(call, values, MASK_SET)
     PyGILState_STATE gil = python_enter();
     fmi2Status status;
     PyObject* refs = vr_tuple(in, m, vr, nvr);
@@ -734,7 +958,7 @@ static fmi2Status set_values(fmi2Component c, const fmi2ValueReference vr[], siz
         status = report_exception(in, call);
     }
     python_leave(gil);
-    return status;
+    return settle(in, status, 0);
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
@@ -762,7 +986,35 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return set_values(c, vr, nvr, value, K_STRING, M_SET_STRING, "fmi2SetString");
 }
 
-/* -- FMU state -------------------------------------------------------------------------------- */
+/* -- FMU state --------------------------------------------------------------------------------
+ *
+ * A state is the slave's (its _get_fmu_state) with the instance's own fields: the state-machine
+ * state, fmi2LastSuccessfulTime and fmi2Terminated. fmi2SetFMUstate restores the three with the
+ * slave's, so that a state taken in stepComplete and restored after a failed step (stepFailed,
+ * error) is stepComplete again, with the time and flag it was taken with. Serialised, the fields
+ * are a header of SERIAL_HEADER_SIZE bytes before the slave's bytes; fmi2DeSerializeFMUstate
+ * refuses bytes whose header is not one of this runtime, with why, before the slave sees them.
+ */
+
+/* Unlink `box` from its instance's list and free it, its Python objects released if `python` (GIL held;
+ * after the interpreter's finalization they went with it). */
+static void free_box(StateBox* box, int python) {
+    Instance* owner = box->owner;
+    if (box->prev) box->prev->next = box->next;
+    else if (owner) owner->states = box->next;
+    if (box->next) box->next->prev = box->prev;
+    if (python) {
+        if (box->state) py.Py_DecRef(box->state);
+        if (box->bytes) py.Py_DecRef(box->bytes);
+    }
+    box->magic = 0;
+    free(box);
+}
+
+/* Free the states the host left to `in` (fmi2FreeInstance; `python` as for free_box). */
+static void drop_states(Instance* in, int python) {
+    while (in->states) free_box(in->states, python);
+}
 
 static StateBox* state_box(Instance* in, fmi2FMUstate s, const char* call) {
     StateBox* box = s;
@@ -770,73 +1022,101 @@ static StateBox* state_box(Instance* in, fmi2FMUstate s, const char* call) {
         runtime_log(in, fmi2Error, "%s: not an FMU state of this FMU (NULL or freed)", call);
         return NULL;
     }
+    if (box->owner != in) { /* it goes when its instance is freed: serialise it to move it */
+        runtime_log(in, fmi2Error, "%s: an FMU state of another instance (%s); serialise it to use it here", call,
+                    box->owner ? box->owner->name : "freed");
+        return NULL;
+    }
     return box;
 }
 
-/* Hands out the Python state `state` (a new reference, which the box takes; NULL: the call that made it failed with
- * `status`) through `FMUstate`, in `box` (its old state dropped) or, if `box` is NULL, in a new box. GIL held. */
-static fmi2Status box_state(fmi2Status status, PyObject* state, StateBox* box, fmi2FMUstate* FMUstate) {
-    if (!state) return worst(status, fmi2Error);
-    if (!box) box = calloc(1, sizeof *box);
+/* The slave's state `state` (a new reference, which the box takes) in `box` (its old state dropped)
+ * or, if `box` is NULL, in a new box; NULL if there is no state or no memory. GIL held. */
+static StateBox* box_state(Instance* in, PyObject* state, StateBox* box) {
+    if (!state) return NULL;
     if (!box) {
-        py.Py_DecRef(state);
-        return fmi2Error;
+        box = calloc(1, sizeof *box);
+        if (!box) {
+            runtime_log(in, fmi2Error, "out of memory for an FMU state");
+            py.Py_DecRef(state);
+            return NULL;
+        }
+        box->owner = in;
+        box->next = in->states;
+        if (in->states) in->states->prev = box;
+        in->states = box;
     }
     if (box->state) py.Py_DecRef(box->state);
     if (box->bytes) py.Py_DecRef(box->bytes);
     box->magic = STATE_MAGIC;
     box->state = state;
     box->bytes = NULL;
-    *FMUstate = box;
-    return status;
+    return box;
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
-    BEGIN_CALL("fmi2GetFMUstate")
-    if (!FMUstate) return fmi2Error;
-    StateBox* box = *FMUstate;
-    if (box && box->magic != STATE_MAGIC) {
-        runtime_log(in, fmi2Error, "fmi2GetFMUstate: *FMUstate is neither NULL nor a state of this FMU");
-        return fmi2Error;
+    BEGIN_CALL("fmi2GetFMUstate", MASK_FMU_STATE)
+    StateBox* box = FMUstate ? *FMUstate : NULL;
+    if (!FMUstate || (box && (box->magic != STATE_MAGIC || box->owner != in))) {
+        runtime_log(in, fmi2Error,
+                    "fmi2GetFMUstate: FMUstate is NULL, or *FMUstate neither NULL nor a state of this instance");
+        return settle(in, fmi2Error, 0);
     }
     PyGILState_STATE gil = python_enter_held();
     PyObject* state = NULL;
     fmi2Status status = invoke(in, M_GET_FMU_STATE, NULL, NULL, &state, 0);
-    status = box_state(status, state, box, FMUstate);
+    box = box_state(in, state, box);
+    if (box) {
+        box->machine = in->state;
+        box->last_successful_time = in->last_successful_time;
+        box->terminated = in->terminated;
+        *FMUstate = box;
+    } else {
+        status = worst(status, fmi2Error);
+    }
     python_leave_held(gil);
-    return status;
+    return settle(in, status, 0);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    BEGIN_CALL("fmi2SetFMUstate")
+    BEGIN_CALL("fmi2SetFMUstate", MASK_FMU_STATE)
     StateBox* box = state_box(in, FMUstate, "fmi2SetFMUstate");
-    if (!box) return fmi2Error;
+    if (!box) return settle(in, fmi2Error, 0);
     PyGILState_STATE gil = python_enter_held();
     py.Py_IncRef(box->state);
     fmi2Status status = invoke(in, M_SET_FMU_STATE, box->state, NULL, NULL, 0);
     python_leave_held(gil);
-    return status;
+    if (status < fmi2Error) {
+        in->last_successful_time = box->last_successful_time;
+        in->terminated = box->terminated;
+    }
+    return settle(in, status, box->machine);
 }
 
+/* No Python call: quiet after the interpreter's finalization (the state's objects went with it). */
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
     Instance* in = c;
-    if (!in || !FMUstate) return fmi2Error;
+    if (!in) return fmi2Error;
+    if (!(in->state & MASK_FMU_STATE)) return out_of_order(in, "fmi2FreeFMUstate");
+    if (!FMUstate) {
+        runtime_log(in, fmi2Error, "fmi2FreeFMUstate: FMUstate is NULL");
+        return settle(in, fmi2Error, 0);
+    }
     if (!*FMUstate) return fmi2OK;
     StateBox* box = state_box(in, *FMUstate, "fmi2FreeFMUstate");
-    if (!box) return fmi2Error;
+    if (!box) return settle(in, fmi2Error, 0);
     if (py.Py_IsInitialized()) {
         PyGILState_STATE gil = python_enter();
-        if (box->state) py.Py_DecRef(box->state);
-        if (box->bytes) py.Py_DecRef(box->bytes);
+        free_box(box, 1);
         python_leave(gil);
+    } else {
+        free_box(box, 0);
     }
-    box->magic = 0;
-    free(box);
     *FMUstate = NULL;
     return fmi2OK;
 }
 
-/* The state's bytes (computed once per state). GIL held. */
+/* The slave's bytes of the state (computed once per state). GIL held. */
 static fmi2Status state_bytes(Instance* in, StateBox* box) {
     if (box->bytes) return fmi2OK;
     py.Py_IncRef(box->state);
@@ -851,57 +1131,151 @@ static fmi2Status state_bytes(Instance* in, StateBox* box) {
     return bytes ? status : worst(status, fmi2Error);
 }
 
+static void put_le(unsigned char* p, uint64_t value, int n) {
+    for (int i = 0; i < n; i++) p[i] = (unsigned char)(value >> (8 * i));
+}
+
+static uint64_t get_le(const unsigned char* p, int n) {
+    uint64_t value = 0;
+    for (int i = 0; i < n; i++) value |= (uint64_t)p[i] << (8 * i);
+    return value;
+}
+
+static int state_index(unsigned machine) {
+    for (int i = 0; i < ST_COUNT; i++)
+        if (machine == 1u << i) return i;
+    return 0;
+}
+
+/* The header of a serialised state whose slave's bytes are `n` long (the layout: SERIAL_HEADER_SIZE). */
+static void write_header(unsigned char* p, const StateBox* box, size_t n) {
+    uint64_t time_bits;
+    memcpy(&time_bits, &box->last_successful_time, sizeof time_bits);
+    memcpy(p, SERIAL_MAGIC, SERIAL_MAGIC_SIZE);
+    put_le(p + 8, SERIAL_VERSION, 2);
+    put_le(p + 10, (uint64_t)state_index(box->machine), 2);
+    put_le(p + 12, box->terminated ? 1 : 0, 4); /* the flag and 3 zero bytes */
+    put_le(p + 16, time_bits, 8);
+    put_le(p + 24, (uint64_t)n, 8);
+}
+
+/* The header of `size` serialised bytes into `box`'s fields: 1, or 0 with why in `why`. */
+static int read_header(const unsigned char* p, size_t size, StateBox* box, char* why, size_t why_size) {
+    if (size < SERIAL_HEADER_SIZE) {
+        snprintf(why, why_size, "shorter than the runtime's header of %d bytes", SERIAL_HEADER_SIZE);
+        return 0;
+    }
+    if (memcmp(p, SERIAL_MAGIC, SERIAL_MAGIC_SIZE) != 0) {
+        snprintf(why, why_size, "not a serialised state of this runtime (no \"%s\" at the start)", SERIAL_MAGIC);
+        return 0;
+    }
+    uint64_t version = get_le(p + 8, 2), index = get_le(p + 10, 2), flags = get_le(p + 12, 4);
+    uint64_t time_bits = get_le(p + 16, 8), n = get_le(p + 24, 8);
+    if (version != SERIAL_VERSION) {
+        snprintf(why, why_size, "format version %u, this runtime reads version %u", (unsigned)version, SERIAL_VERSION);
+        return 0;
+    }
+    if (index >= ST_COUNT || !((1u << index) & MASK_FMU_STATE) || flags > 1) {
+        snprintf(why, why_size, "a corrupted header (state %u, flags %u)", (unsigned)index, (unsigned)flags);
+        return 0;
+    }
+    memcpy(&box->last_successful_time, &time_bits, sizeof time_bits);
+    if (!isfinite(box->last_successful_time)) {
+        snprintf(why, why_size, "a corrupted header (fmi2LastSuccessfulTime is not finite)");
+        return 0;
+    }
+    if (n != size - SERIAL_HEADER_SIZE) {
+        snprintf(why, why_size, "the header announces %llu bytes of the slave's state, %llu follow",
+                 (unsigned long long)n, (unsigned long long)(size - SERIAL_HEADER_SIZE));
+        return 0;
+    }
+    box->machine = 1u << index;
+    box->terminated = (int)flags;
+    return 1;
+}
+
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t* size) {
-    BEGIN_CALL("fmi2SerializedFMUstateSize")
+    BEGIN_CALL("fmi2SerializedFMUstateSize", MASK_FMU_STATE)
     StateBox* box = state_box(in, FMUstate, "fmi2SerializedFMUstateSize");
-    if (!box || !size) return fmi2Error;
+    if (!box || !size) return settle(in, fmi2Error, 0);
     PyGILState_STATE gil = python_enter_held();
     fmi2Status status = state_bytes(in, box);
-    if (status < fmi2Error) *size = (size_t)py.PyBytes_Size(box->bytes);
+    if (status < fmi2Error) *size = SERIAL_HEADER_SIZE + (size_t)py.PyBytes_Size(box->bytes);
     python_leave_held(gil);
-    return status;
+    return settle(in, status, 0);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
-    BEGIN_CALL("fmi2SerializeFMUstate")
+    BEGIN_CALL("fmi2SerializeFMUstate", MASK_FMU_STATE)
     StateBox* box = state_box(in, FMUstate, "fmi2SerializeFMUstate");
-    if (!box || !serializedState) return fmi2Error;
+    if (!box || !serializedState) return settle(in, fmi2Error, 0);
     PyGILState_STATE gil = python_enter_held();
     fmi2Status status = state_bytes(in, box);
     if (status < fmi2Error) {
         size_t n = (size_t)py.PyBytes_Size(box->bytes);
-        if (size < n) {
+        if (size < SERIAL_HEADER_SIZE + n) {
             runtime_log(in, fmi2Error, "fmi2SerializeFMUstate: %lu bytes given, the state needs %lu",
-                        (unsigned long)size, (unsigned long)n);
+                        (unsigned long)size, (unsigned long)(SERIAL_HEADER_SIZE + n));
             status = fmi2Error;
         } else {
-            memcpy(serializedState, py.PyBytes_AsString(box->bytes), n);
+            write_header((unsigned char*)serializedState, box, n);
+            memcpy(serializedState + SERIAL_HEADER_SIZE, py.PyBytes_AsString(box->bytes), n);
         }
     }
     python_leave_held(gil);
-    return status;
+    return settle(in, status, 0);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate* FMUstate) {
-    BEGIN_CALL("fmi2DeSerializeFMUstate")
-    if (!FMUstate || (!serializedState && size)) return fmi2Error;
+    BEGIN_CALL("fmi2DeSerializeFMUstate", MASK_FMU_STATE)
+    StateBox fields = {0};
+    char why[256];
+    if (!FMUstate || (!serializedState && size)) {
+        runtime_log(in, fmi2Error, "fmi2DeSerializeFMUstate: FMUstate or serializedState is NULL");
+        return settle(in, fmi2Error, 0);
+    }
+    if (!read_header((const unsigned char*)serializedState, size, &fields, why, sizeof why)) {
+        runtime_log(in, fmi2Error, "fmi2DeSerializeFMUstate: %lu bytes refused: %s", (unsigned long)size, why);
+        return settle(in, fmi2Error, 0);
+    }
     PyGILState_STATE gil = python_enter_held();
-    PyObject* bytes = py.PyBytes_FromStringAndSize(serializedState, (py_ssize_t)size);
+    PyObject* bytes = py.PyBytes_FromStringAndSize(serializedState + SERIAL_HEADER_SIZE,
+                                                   (py_ssize_t)(size - SERIAL_HEADER_SIZE));
     PyObject* state = NULL;
     fmi2Status status = bytes ? invoke(in, M_STATE_FROM_BYTES, bytes, NULL, &state, 0)
                               : report_exception(in, "fmi2DeSerializeFMUstate");
-    status = box_state(status, state, NULL, FMUstate);
+    StateBox* box = box_state(in, state, NULL);
+    if (box) {
+        box->machine = fields.machine;
+        box->last_successful_time = fields.last_successful_time;
+        box->terminated = fields.terminated;
+        *FMUstate = box;
+    } else {
+        status = worst(status, fmi2Error);
+    }
     python_leave_held(gil);
-    return status;
+    return settle(in, status, 0);
 }
 
 /* -- stepping and status ---------------------------------------------------------------------- */
 
+/* A step size that is not finite and > 0, or a time that is not finite, is fmi2Error before the
+ * slave is called (FMI 2.0 section 4.2.2: the step "must be > 0"), as in the Reference-FMUs: the
+ * instance goes to error. A discarded step (the slave's False) is fmi2Discard: stepFailed, with
+ * fmi2LastSuccessfulTime at the step's start and fmi2Terminated true (the slave cannot go on). */
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    BEGIN_CALL("fmi2DoStep")
+    BEGIN_CALL("fmi2DoStep", MASK_DO_STEP)
+    if (!(communicationStepSize > 0.0 && isfinite(communicationStepSize) && isfinite(currentCommunicationPoint) &&
+          isfinite(currentCommunicationPoint + communicationStepSize))) {
+        runtime_log(in, fmi2Error,
+                    "fmi2DoStep(t=%.17g, h=%.17g) refused: the communication step must be finite and > 0, "
+                    "the time finite (FMI 2.0 section 4.2.2)",
+                    currentCommunicationPoint, communicationStepSize);
+        return settle(in, fmi2Error, 0);
+    }
     PyGILState_STATE gil = python_enter_held();
     PyObject* t = py.PyFloat_FromDouble(currentCommunicationPoint);
     PyObject* h = t ? py.PyFloat_FromDouble(communicationStepSize) : NULL;
@@ -910,38 +1284,40 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     python_leave_held(gil);
     if (status <= fmi2Warning) {
         in->last_successful_time = currentCommunicationPoint + communicationStepSize;
-    } else {
+    } else if (status == fmi2Discard) {
         in->last_successful_time = currentCommunicationPoint;
         in->terminated = 1;
     }
-    return status;
+    return settle(in, status, status == fmi2Discard ? ST_STEP_FAILED : 0);
 }
 
-/* A call this FMU does not serve: fmi2Error, with why. */
-static fmi2Status refuse(fmi2Component c, const char* format, ...) {
-    if (c) {
-        va_list args;
-        va_start(args, format);
-        runtime_vlog(c, fmi2Error, format, args);
-        va_end(args);
-    }
-    return fmi2Error;
-}
-
+/* Allowed in stepInProgress only, which this FMU never reaches (fmi2DoStep never returns fmi2Pending). */
 fmi2Status fmi2CancelStep(fmi2Component c) {
-    return refuse(c, "fmi2CancelStep: this FMU steps synchronously (canRunAsynchronuously=false)");
+    Instance* in = c;
+    if (!in) return fmi2Error;
+    if (!(in->state & MASK_CANCEL_STEP)) return out_of_order(in, "fmi2CancelStep");
+    runtime_log(in, fmi2Error, "fmi2CancelStep: this FMU steps synchronously (canRunAsynchronuously=false)");
+    return settle(in, fmi2Error, 0);
 }
 
-/* fmi2Get*Status: the value `answer` for the one kind `known` the call serves (-1: none); any other kind, or no
- * instance or no place for the value, is refused with why. */
-#define GET_STATUS(call, type, known, answer, why)                          \
-    fmi2Status call(fmi2Component c, const fmi2StatusKind s, type* value) { \
-        Instance* in = c;                                                   \
-        if (in && (int)s == (known) && value) {                             \
-            *value = (answer);                                              \
-            return fmi2OK;                                                  \
-        }                                                                   \
-        return refuse(c, #call "(%d): " why, s);                            \
+/* fmi2Get*Status: the value `answer` for the one kind `known` the call serves (-1: none); any other kind is
+ * fmi2Discard with why (FMI 2.0 section 2.1.3: "the slave is not able to return the required status
+ * information"). No Python call: allowed after the interpreter's finalization too. */
+#define GET_STATUS(call, type, known, answer, why)                                     \
+    fmi2Status call(fmi2Component c, const fmi2StatusKind s, type* value) {            \
+        Instance* in = c;                                                              \
+        if (!in) return fmi2Error;                                                     \
+        if (!(in->state & MASK_GET_STATUS)) return out_of_order(in, #call);            \
+        if (!value) {                                                                  \
+            runtime_log(in, fmi2Error, #call ": value is NULL");                       \
+            return settle(in, fmi2Error, 0);                                           \
+        }                                                                              \
+        if ((int)s == (known)) {                                                       \
+            *value = (answer);                                                         \
+            return fmi2OK;                                                             \
+        }                                                                              \
+        runtime_log(in, fmi2Discard, #call "(%d): " why, (int)s);                      \
+        return fmi2Discard;                                                            \
     }
 
 GET_STATUS(fmi2GetStatus, fmi2Status, -1, fmi2OK, "no status of this kind (this FMU never returns fmi2Pending)")
@@ -952,23 +1328,34 @@ GET_STATUS(fmi2GetBooleanStatus, fmi2Boolean, fmi2Terminated, in->terminated ? f
            "only fmi2Terminated is a Boolean status")
 GET_STATUS(fmi2GetStringStatus, fmi2String, -1, NULL, "there is no String status")
 
+/* A call this FMU does not serve (the model description does not promise it), allowed in `mask`:
+ * fmi2Error with why, and the instance goes to error. */
+static fmi2Status not_served(fmi2Component c, unsigned mask, const char* call, const char* why) {
+    Instance* in = c;
+    if (!in) return fmi2Error;
+    if (!(in->state & mask)) return out_of_order(in, call);
+    runtime_log(in, fmi2Error, "%s: %s", call, why);
+    return settle(in, fmi2Error, 0);
+}
+
 /* Declared by the FMI 2.0 headers for every FMU; not promised by the model description
  * (providesDirectionalDerivative, canInterpolateInputs and maxOutputDerivativeOrder are false/0). */
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
                                         const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
     (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
-    return refuse(c, "fmi2GetDirectionalDerivative: not provided by this FMU");
+    return not_served(c, MASK_GET, "fmi2GetDirectionalDerivative", "not provided by this FMU");
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[]) {
     (void)vr, (void)nvr, (void)order, (void)value;
-    return refuse(c, "fmi2SetRealInputDerivatives: this FMU does not interpolate inputs");
+    return not_served(c, MASK_SET, "fmi2SetRealInputDerivatives", "this FMU does not interpolate inputs");
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[]) {
     (void)vr, (void)nvr, (void)order, (void)value;
-    return refuse(c, "fmi2GetRealOutputDerivatives: this FMU provides no output derivatives");
+    return not_served(c, MASK_GET_REAL_OUTPUT_DERIVATIVES, "fmi2GetRealOutputDerivatives",
+                      "this FMU provides no output derivatives");
 }

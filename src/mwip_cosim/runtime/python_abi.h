@@ -27,6 +27,10 @@ typedef int PyGILState_STATE;        /* an enum in CPython: PyGILState_LOCKED = 
     X(int, Py_IsInitialized, (void))                                                \
     X(void, Py_InitializeEx, (int))                                                 \
     X(PyThreadState*, PyEval_SaveThread, (void))                                    \
+    X(void, PyEval_RestoreThread, (PyThreadState*))                                 \
+    X(void, PyEval_ReleaseThread, (PyThreadState*))                                 \
+    X(void, PyThreadState_Clear, (PyThreadState*))                                  \
+    X(void, PyThreadState_Delete, (PyThreadState*))                                 \
     X(PyGILState_STATE, PyGILState_Ensure, (void))                                  \
     X(void, PyGILState_Release, (PyGILState_STATE))                                 \
     X(PyThreadState*, PyGILState_GetThisThreadState, (void))                        \
@@ -88,15 +92,19 @@ extern PythonApi py;
  * Make an interpreter available to this process, once: the one already there (a Python host), or
  * the first libpython that loads from MWIP_LIBPYTHON, `recorded` (the build interpreter's library,
  * written into the FMU) and the documented search list, loaded RTLD_GLOBAL and started with
- * Py_InitializeEx(0) (no signal handlers). Never finalized. Returns 0, or -1 with a message in
- * `error`. Thread-safe; later calls return the first call's outcome.
+ * Py_InitializeEx(0) (no signal handlers), SIGINT held back meanwhile. Never finalized. Serialized
+ * across the FMU binaries of the process by a lock that the kernel releases when its holder dies,
+ * waited for at most MWIP_START_LOCK_TIMEOUT seconds (default 60). Returns 0, or -1 with a message
+ * in `error`. Thread-safe; later calls return the first call's outcome, except that a start that
+ * gave up waiting for the lock is tried again by the next call.
  */
 int python_start(const char* recorded, char* error, size_t size);
 
-/* Take the GIL in this OS thread; give the thread a thread state of its own the first time. */
+/* Take the GIL in this OS thread; give the thread a thread state of its own the first time (on
+ * POSIX released when the thread ends). */
 PyGILState_STATE python_enter(void);
 
-/* Release what python_enter() took; the thread keeps its thread state for the next call. */
+/* Release what python_enter() took; the thread keeps its thread state for its next call. */
 void python_leave(PyGILState_STATE state);
 
 /*

@@ -19,14 +19,12 @@ which run the same FMUs, everything above the raw loop is their master.
 
 from __future__ import annotations
 
-import importlib
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mwip_cosim.build.fmus import unpack_fmu
+from mwip_cosim.build.fmus import load_entry_module, unpack_fmu
 from mwip_cosim.master.instance import runtime_entries
 from mwip_cosim.scenario import FALL_OUTPUT, STATES
 
@@ -54,9 +52,7 @@ def load_slave(fmu: Path, workdir: Path, instance_name: str) -> Any:
     unpacked = unpack_fmu(fmu, workdir)
     resources = unpacked / "resources"
     entries = runtime_entries(unpacked)
-    if str(resources) not in sys.path:
-        sys.path.insert(0, str(resources))
-    cls = getattr(importlib.import_module(entries["module"]), entries["class"])
+    cls = getattr(load_entry_module(resources, entries["module"]), entries["class"])
     return cls(instance_name=instance_name, resources=str(resources), visible=False)
 
 
