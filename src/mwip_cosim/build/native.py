@@ -1,5 +1,8 @@
 """Compiling the native code: the FMUs' runtime (``mwip_cosim/runtime``) and the plain C host (``mwip_cosim/c_host``).
 
+Also, for the tests, both with clang's sanitizers (:func:`compile_sanitized`) and the runtime's fuzzer
+(:func:`compile_fuzzer`).
+
 The compiler is ``$CC`` or the first of ``cc``, ``gcc``, ``clang`` on ``PATH``; the FMI headers are those
 fmpy ships. The cross builds for win64 and darwin64 are in :mod:`mwip_cosim.build.cross`.
 """
@@ -186,6 +189,96 @@ def compile_c_host(exe: Path) -> Path:
         ``exe``.
     """
     return compile_c(c_compiler(), (C_HOST_SOURCE,), exe, ("-O2",), (*LINUX_LIBRARIES, "-lm"), "compiling the C host")
+
+
+#: clang's AddressSanitizer and UndefinedBehaviorSanitizer, any undefined behaviour fatal, with the debug
+#: information and frame pointers of readable reports (-O1 comes after the runtime's -O2 and wins).
+SANITIZER_FLAGS = (
+    "-fsanitize=address,undefined",
+    "-fno-sanitize-recover=undefined",
+    "-fno-omit-frame-pointer",
+    "-g",
+    "-O1",
+)
+
+#: The libFuzzer harness of the runtime: FMI 2.0 call sequences decoded from each input.
+FUZZER_SOURCE = C_HOST_SOURCE.parent / "fuzz_fmi2.c"
+
+
+def clang() -> list[str]:
+    """clang, for the sanitized builds (gcc has no libFuzzer): the first ``clang`` on PATH.
+
+    Returns
+    -------
+    list of str
+        The compiler command.
+
+    Raises
+    ------
+    BuildError
+        If there is none.
+    """
+    path = shutil.which("clang")
+    if not path:
+        raise BuildError("the sanitized builds need clang: apt-get install clang libclang-rt-14-dev")
+    return [path]
+
+
+def compile_sanitized(out: Path, runtime_sources: tuple[Path, ...] = RUNTIME_SOURCES) -> tuple[Path, Path]:
+    """The runtime and the C host built with :data:`SANITIZER_FLAGS`: ``out/runtime.so`` and ``out/fmi_host``.
+
+    The sanitizers' own runtime is linked into the C host only (clang's default for an executable); the
+    runtime's library, dlopened by it, finds it there.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        Directory for both; it must exist.
+    runtime_sources : tuple of pathlib.Path, optional
+        The runtime's C files (the tests plant defects in a copy).
+
+    Returns
+    -------
+    tuple of pathlib.Path
+        The runtime library and the C host.
+
+    Raises
+    ------
+    BuildError
+        Without clang, or if a compile fails (e.g. without libclang-rt-14-dev: no sanitizer runtime).
+    """
+    cc, flags = clang(), (*RUNTIME_CFLAGS, "-fPIC", *SANITIZER_FLAGS)
+    runtime = compile_c(cc, runtime_sources, out / "runtime.so", flags, LINUX_LIBRARIES, "compiling the runtime (ASan)")
+    exe, host_libraries = out / "fmi_host", (*LINUX_LIBRARIES, "-lm")
+    host = compile_c(cc, (C_HOST_SOURCE,), exe, SANITIZER_FLAGS, host_libraries, "compiling the C host (ASan)")
+    return runtime, host
+
+
+def compile_fuzzer(exe: Path, runtime_sources: tuple[Path, ...] = RUNTIME_SOURCES) -> Path:
+    """Compile :data:`FUZZER_SOURCE` with the runtime's sources into one libFuzzer executable ``exe``.
+
+    The runtime is compiled in (not dlopened) so that libFuzzer's coverage and the sanitizers reach it.
+
+    Parameters
+    ----------
+    exe : pathlib.Path
+        The executable to write.
+    runtime_sources : tuple of pathlib.Path, optional
+        The runtime's C files (the tests plant defects in a copy).
+
+    Returns
+    -------
+    pathlib.Path
+        ``exe``.
+
+    Raises
+    ------
+    BuildError
+        Without clang, or if the compile fails.
+    """
+    flags = ("-fsanitize=fuzzer,address,undefined", *SANITIZER_FLAGS[1:], "-std=c99", "-D_GNU_SOURCE")
+    sources = (FUZZER_SOURCE, *runtime_sources)
+    return compile_c(clang(), sources, exe, flags, (*LINUX_LIBRARIES, "-lm"), "compiling the FMI fuzzer")
 
 
 def c_host_env(preload_libpython: bool = False) -> dict[str, str]:
