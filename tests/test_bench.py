@@ -102,7 +102,7 @@ def test_stepping_against_another_build_times_both_processes(fmus, tmp_path):
     assert result["other"]["command"] == f"{cli} simulate"
     ours, other = result["ours"]["stepping_s"], result["other"]["stepping_s"]
     assert result["speedup"] == (other / ours if ours > 0 else pytest.approx(math.nan, nan_ok=True))
-    assert result["goal"] == 2.5
+    assert result["goal"] == 1.1 and result["met"] == (result["ratio"] <= 1.1)
 
 
 def test_a_process_that_writes_no_result_file_is_an_error(tmp_path):
@@ -138,3 +138,42 @@ def test_a_stock_run_that_aborts_at_exit_after_complete_output_is_recorded(tmp_p
     assert status in STOCK_EXIT_ABORTS and values == {"getReal4_us": 8.0, "setReal1_us": 7.5, "doStep_us": 7.0}
     with pytest.raises(RuntimeError, match="exited with"):
         run_c_host(host, ["calls", "PLANT", "10"], False, keys)  # our runtime: an abort is a failure
+
+
+def test_c_host_runs_another_builds_runtime_beside_ours(fmus, tmp_path):
+    """``bench --against`` in the C host: the other build's FMUs for the loop, its binary in our trivial plant.
+
+    Our own FMUs stand for the other build here: both loops compute the same trajectory, the trivial plant
+    with the donated binary answers every call, and the ratios are reported (not judged: a measurement).
+    """
+    section = c_host_bench(
+        c_host_fmus(fmus, tmp_path / "built", other_fmus=fmus),
+        tmp_path / "c_host",
+        repeats=1,
+        stop_time=1.0,
+        step=1e-3,
+        calls=1000,
+    )
+    _check_c_host(section)
+    other, ours = section["loop"]["other"], section["loop"]["ours"]
+    assert set(section["calls"]["other"]["exit_statuses"]) | set(other["exit_statuses"]) == {0}
+    assert all(section["calls"]["other"][k] > 0 for k, _ in C_HOST_CALLS)
+    assert (other["late_max_abs_theta_b"], other["theta_b_end"]) == (ours["late_max_abs_theta_b"], ours["theta_b_end"])
+
+
+def test_with_binary_of_replaces_only_the_linux_binary(fmus, tmp_path):
+    import zipfile
+
+    from mwip_cosim.studies.bench import with_binary_of
+
+    donor = fmus / "TsmcNdoController.fmu"
+    out = with_binary_of(fmus / "MwipPlant.fmu", donor, tmp_path / "MwipPlant.fmu")
+    with zipfile.ZipFile(fmus / "MwipPlant.fmu") as a, zipfile.ZipFile(out) as b, zipfile.ZipFile(donor) as d:
+        assert a.namelist() == b.namelist()
+        for name in a.namelist():
+            expected = (
+                d.read("binaries/linux64/TsmcNdoController.so")
+                if name == "binaries/linux64/MwipPlant.so"
+                else a.read(name)
+            )
+            assert b.read(name) == expected, name

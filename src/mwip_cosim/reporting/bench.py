@@ -12,7 +12,7 @@ from pathlib import Path
 from mwip_cosim.files import atomic_savefig, atomic_write_json, atomic_write_text
 from mwip_cosim.reporting.plots import pyplot
 from mwip_cosim.scenario import PAPER_STEP, PAPER_STOP_TIME
-from mwip_cosim.studies.bench import C_HOST_CALLS, CALLS_PER_STEP, RUNTIMES, measure_bench
+from mwip_cosim.studies.bench import C_HOST_CALLS, CALLS_PER_STEP, OTHER_RUNTIME, RUNTIMES, measure_bench
 
 
 def write_bench(report: dict, out: str | Path) -> None:
@@ -178,9 +178,10 @@ def _stepping_markdown(report: dict) -> list[str]:
         )
     lines += [
         "",
-        f"Speedup of the stepping: {s['speedup']:.2f}× (goal ≥ {s['goal']:g}×: {'met' if s['met'] else 'not met'}); "
-        f"{s['speedup_csv_in_process']:.2f}× with our CSV written in-process at the end, as the other build writes "
-        "it (the rest is the helper process writing it on another core while the run steps).",
+        f"Speedup of the stepping: {s['speedup']:.2f}× (ours over the other build's: {s['ratio']:.2f}×, goal "
+        f"≤ {s['goal']:.2f}×: {'met' if s['met'] else 'not met'}); {s['speedup_csv_in_process']:.2f}× with our CSV "
+        "written in-process at the end, as the other build writes it (the rest is the helper process writing it on "
+        "another core while the run steps).",
     ]
     return lines
 
@@ -251,13 +252,26 @@ def _c_host_markdown(report: dict) -> list[str]:
     ours, stock = c["calls"]["ours"], c["calls"]["stock"]
     ratio = a["c_host_stock_over_ours"]
     lines += [f"| {label} | {ours[k]:.3f} | {stock[k]:.3f} | {ratio[k]:.1f}× |" for k, label in C_HOST_CALLS]
+    other, against = c["calls"].get("other"), a.get("c_host_ours_over_other")
+    if other and against:
+        lines += [
+            "",
+            "Beside the other build's runtime (`bench --against`), on our trivial plant with its binary in place of "
+            "ours, so that the runtime is all that differs:",
+            "",
+            "| single call | our runtime [µs] | the other build's runtime [µs] | ours / other |",
+            "|---|---|---|---|",
+        ]
+        lines += [f"| {label} | {ours[k]:.3f} | {other[k]:.3f} | {against[k]:.2f}× |" for k, label in C_HOST_CALLS]
     lines += [
         "",
         f"| the loop, {report['stop_time_s']:g} s at {report['step_s'] * 1e3:g} ms | wall [s] | per step [µs] "
         "| late max abs theta_b [rad] | theta_b(end) [rad] | exit statuses |",
         "|---|---|---|---|---|---|",
     ]
-    for key, label in RUNTIMES:
+    for key, label in (*RUNTIMES, OTHER_RUNTIME):
+        if key not in c["loop"]:
+            continue
         r = c["loop"][key]
         statuses = ", ".join(str(s) for s in r["exit_statuses"])
         lines.append(

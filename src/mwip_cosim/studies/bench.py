@@ -26,6 +26,7 @@ master and the communication step, and optionally the verification suite per pro
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import math
 import os
 import re
@@ -35,13 +36,10 @@ import subprocess
 import sys
 import tempfile
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-
-# The installed pythonfmu, imported before any FMU runs here: a pythonfmu FMU puts its bundled copy
-# (without the builder's binaries) on sys.path, and the first import wins (the builds here need it).
-import pythonfmu  # noqa: F401, E402
 
 from mwip_cosim.extras import LIBCOSIM, require_extra
 from mwip_cosim.master import Connection, Instance, simulate
@@ -79,9 +77,19 @@ CALLS_PER_STEP = 6
 #: The two runtimes of the C host section: ours, and pythonfmu 0.7's stock one (for the comparison only).
 RUNTIMES = (("ours", "our runtime"), ("stock", "stock runtime preloaded"))
 
+#: The third, with ``bench --against``: the other build's runtime, on its own FMUs for the loop and on our
+#: trivial plant for the single calls (its binary in place of ours: the runtime is all that differs).
+OTHER_RUNTIME = ("other", "the other build's runtime")
+
+#: Against another build (``bench --against``): each of our figures at most this times the other build's
+#: (issue 24: the runtime's guarantees cost no more than 10 % against 4b854ef, per call and per step).
+AGAINST_GOAL = 1.10
+
+#: The trivial FMU's slave, a module of its package, with pythonfmu's names from the package's copy of
+#: :mod:`mwip.fmi.pythonfmu_api` (which the build points at the FMU's own pythonfmu).
 _TRIVIAL = '''"""A trivial FMU for mwip-cosim bench: the interface of {model}, no computation."""
-{preamble}
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+
+from .pythonfmu_api import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 
 
 class {name}(Fmi2Slave):
@@ -116,29 +124,23 @@ _TRIVIAL_SPECS = {
 
 
 def _build_fmu(
-    script: Path, text: str, class_name: str, dest: Path, stock: bool, runtime: dict | None, project_files=()
+    package: Path, module: str, class_name: str, dest: Path, stock: bool, runtime: dict | None, pythonfmu_api: str
 ) -> Path:
-    """Write the entry script and build the FMU ``dest``: with our runtime, or (``stock``) pythonfmu's binary kept.
+    """Build the FMU ``dest`` of ``package``: with our runtime, or (``stock``) pythonfmu's binary kept.
 
-    Like :func:`~.build.build_fmus`, forgets the modules the build imported from the staging folder.
+    The stock FMU keeps pythonfmu's own runtime and its plain copy of pythonfmu too (that runtime puts
+    ``resources/`` on ``sys.path``); its entry script carries :data:`_STOCK_DEFECT_WORKAROUND`.
     """
-    from mwip_cosim.build import build_python_fmu, installed_fmu_builder
+    from mwip_cosim.build import build_python_fmu, entry_script, pythonfmu_build
 
-    script.write_text(text)
-    names = {script.stem, *(Path(f).name for f in project_files)}
-    loaded = set(sys.modules)
-    try:
-        if stock:
-            built = installed_fmu_builder().build_FMU(
-                script, dest=dest, project_files=list(project_files), needsExecutionTool=False
-            )
-            return Path(built)
-        return build_python_fmu(script, dest, class_name, tuple(project_files), runtime, needsExecutionTool=False)
-    finally:
-        for name in [m for m in sys.modules if m not in loaded and m.partition(".")[0] in names]:
-            del sys.modules[name]
-        if str(script.parent) in sys.path:
-            sys.path.remove(str(script.parent))
+    entry = f"{package.name}_entry"
+    if not stock:
+        return build_python_fmu(
+            package, module, class_name, dest, entry, runtime, pythonfmu_api, needsExecutionTool=False
+        )
+    script = package.parent / f"{entry}.py"
+    script.write_text(entry_script(class_name, package.name, module, preamble=_STOCK_DEFECT_WORKAROUND))
+    return pythonfmu_build(script, dest, (package,), needsExecutionTool=False)
 
 
 def build_trivial_fmus(out: Path, stock: bool = False) -> dict[str, Path]:
@@ -149,25 +151,31 @@ def build_trivial_fmus(out: Path, stock: bool = False) -> dict[str, Path]:
     out : pathlib.Path
         Directory for the FMUs.
     stock : bool, optional
-        Keep pythonfmu 0.7's stock binary instead (for the comparison only; the script then carries
-        :data:`_STOCK_DEFECT_WORKAROUND`).
+        Keep pythonfmu 0.7's stock binary instead (for the comparison only; the entry script then
+        carries :data:`_STOCK_DEFECT_WORKAROUND`).
 
     Returns
     -------
     dict of str to pathlib.Path
         ``{"plant": ..., "controller": ...}``.
     """
-    from mwip_cosim.build import compile_runtime
+    from mwip_cosim.build import PYTHONFMU_API, compile_runtime, source_dir
 
+    api = source_dir() / f"{PYTHONFMU_API.replace('.', '/')}.py"
     fmus = {}
     with tempfile.TemporaryDirectory(prefix="mwip_trivial_") as tmp:
         tmp = Path(tmp)
         runtime = None if stock else {"linux64": compile_runtime(tmp)}
-        preamble = _STOCK_DEFECT_WORKAROUND if stock else ""
         for role, (name, inputs, outputs) in _TRIVIAL_SPECS.items():
-            text = _TRIVIAL.format(model=role, name=name, inputs=inputs, outputs=outputs, preamble=preamble)
-            script = tmp / f"{name.lower()}{'_stock' if stock else ''}.py"
-            fmus[role] = _build_fmu(script, text, name, out / f"{name}.fmu", stock, runtime)
+            text = _TRIVIAL.format(model=role, name=name, inputs=inputs, outputs=outputs)
+            # Named by its content, as ours are: FMUs built from other code never share a module name.
+            digest = hashlib.sha256((text + api.read_text()).encode()).hexdigest()[:12]
+            package = tmp / f"{name.lower()}{'_stock' if stock else ''}_{digest}"
+            package.mkdir()
+            (package / "__init__.py").write_text(f'"""The trivial {role} FMU of mwip-cosim bench."""\n')
+            (package / "slave.py").write_text(text)
+            shutil.copy(api, package / "pythonfmu_api.py")
+            fmus[role] = _build_fmu(package, "slave", name, out / f"{name}.fmu", stock, runtime, "pythonfmu_api")
     return fmus
 
 
@@ -190,22 +198,17 @@ def build_stock_fmus(out: Path, models: tuple[str, ...] = ("MwipPlant", "TsmcNdo
     dict of str to pathlib.Path
         Model identifier to FMU.
     """
-    from mwip_cosim.build import ENTRY_SCRIPT, FMUS, bundled_package, source_dir, source_tag
+    from mwip_cosim.build import FMUS, PYTHONFMU_API, bundled_package, source_dir, source_tag
 
     tag = source_tag()
-    docstring, _, body = ENTRY_SCRIPT.partition("\n\n")
     fmus = {}
     with tempfile.TemporaryDirectory(prefix="mwip_stock_") as staging:
         staging = Path(staging)
         for spec in (s for s in FMUS if s.model in models):
-            package = f"{bundled_package(spec.model, tag)}_stock"
-            shutil.copytree(source_dir(), staging / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-            text = f"{docstring}\n{_STOCK_DEFECT_WORKAROUND}\n{body}".format(
-                model=spec.model, package=package, module=spec.module
-            )
-            script = staging / f"{spec.model}_{tag}_stock.py"
+            package = staging / f"{bundled_package(spec.model, tag)}_stock"
+            shutil.copytree(source_dir(), package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
             dest = out / f"{spec.model}.fmu"
-            fmus[spec.model] = _build_fmu(script, text, spec.model, dest, True, None, (staging / package,))
+            fmus[spec.model] = _build_fmu(package, spec.module, spec.model, dest, True, None, PYTHONFMU_API)
     return fmus
 
 
@@ -319,7 +322,37 @@ def run_c_host(exe: Path, args: list[str], stock: bool, keys: tuple[str, ...]) -
     return values, p.returncode
 
 
-def c_host_fmus(fmus_dir: Path, work: Path, trivial_plant: Path | None = None) -> dict[str, dict[str, Path]]:
+def with_binary_of(fmu: Path, donor: Path, out: Path) -> Path:
+    """A copy of ``fmu`` at ``out`` whose linux64 binary is that of the FMU ``donor`` (another build's runtime).
+
+    Parameters
+    ----------
+    fmu : pathlib.Path
+        The FMU to copy (ours).
+    donor : pathlib.Path
+        An FMU whose ``binaries/linux64/*.so`` is the runtime to run ``fmu``'s slave with.
+    out : pathlib.Path
+        The FMU to write.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``.
+    """
+    with zipfile.ZipFile(donor) as zd:
+        (binary,) = [n for n in zd.namelist() if n.startswith("binaries/linux64/") and n.endswith(".so")]
+        runtime = zd.read(binary)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            ours = info.filename.startswith("binaries/linux64/") and info.filename.endswith(".so")
+            zout.writestr(info, runtime if ours else zin.read(info))
+    return out
+
+
+def c_host_fmus(
+    fmus_dir: Path, work: Path, trivial_plant: Path | None = None, other_fmus: Path | None = None
+) -> dict[str, dict[str, Path]]:
     """The FMUs of :func:`c_host_bench`: ours from ``fmus_dir``, and the stock-runtime ones built into ``work``.
 
     Parameters
@@ -330,26 +363,35 @@ def c_host_fmus(fmus_dir: Path, work: Path, trivial_plant: Path | None = None) -
         Directory for the FMUs built here (the stock ones, and our trivial plant if not given).
     trivial_plant : pathlib.Path, optional
         Our trivial plant, if already built (:func:`build_trivial_fmus`).
+    other_fmus : pathlib.Path, optional
+        Another build's FMU directory: adds :data:`OTHER_RUNTIME`, its plant and controller, and our
+        trivial plant with its runtime (:func:`with_binary_of`).
 
     Returns
     -------
     dict
-        Per runtime (``"ours"``, ``"stock"``): the FMUs ``trivial``, ``plant`` and ``controller``.
+        Per runtime (``"ours"``, ``"stock"``, with ``other_fmus`` ``"other"``): the FMUs ``trivial``,
+        ``plant`` and ``controller``.
     """
     project = closed_loop_fmus(fmus_dir)
     stock = build_stock_fmus(work)
-    return {
-        "ours": {
-            "trivial": trivial_plant or build_trivial_fmus(work / "trivial")["plant"],
-            "plant": project["plant"],
-            "controller": project["controller"],
-        },
+    trivial = trivial_plant or build_trivial_fmus(work / "trivial")["plant"]
+    fmus = {
+        "ours": {"trivial": trivial, "plant": project["plant"], "controller": project["controller"]},
         "stock": {
             "trivial": build_trivial_fmus(work / "trivial_stock", stock=True)["plant"],
             "plant": stock["MwipPlant"],
             "controller": stock["TsmcNdoController"],
         },
     }
+    if other_fmus is not None:
+        other = closed_loop_fmus(other_fmus)
+        fmus["other"] = {
+            "trivial": with_binary_of(trivial, other["plant"], work / "trivial_other" / trivial.name),
+            "plant": other["plant"],
+            "controller": other["controller"],
+        }
+    return fmus
 
 
 def _relative_difference(a: float, b: float) -> float:
@@ -377,8 +419,8 @@ def c_host_bench(
     Parameters
     ----------
     fmus : dict
-        Per runtime (``"ours"``, ``"stock"``), the FMUs ``trivial`` (the trivial plant), ``plant`` and
-        ``controller``.
+        Per runtime (``"ours"``, ``"stock"``, optionally ``"other"``: :func:`c_host_fmus`), the FMUs
+        ``trivial`` (the trivial plant), ``plant`` and ``controller``.
     work : pathlib.Path
         A scratch directory (the host and the unpacked FMUs).
     repeats : int
@@ -403,12 +445,13 @@ def c_host_bench(
     say = progress or (lambda line: None)
     work.mkdir(parents=True, exist_ok=True)
     exe = compile_c_host(work / "fmi_host")
-    dirs = {k: {role: unpack_fmu(f, work / k / role) for role, f in fmus[k].items()} for k, _ in RUNTIMES}
+    runtimes = [(k, label) for k, label in (*RUNTIMES, OTHER_RUNTIME) if k in fmus]
+    dirs = {k: {role: unpack_fmu(f, work / k / role) for role, f in fmus[k].items()} for k, _ in runtimes}
     call_keys = tuple(k for k, _ in C_HOST_CALLS)
     loop_keys = ("late_max_abs_theta_b", "theta_b_end", "failed", "wall_s")
-    runs: dict[tuple[str, str], list] = {(k, what): [] for k, _ in RUNTIMES for what in ("calls", "loop")}
+    runs: dict[tuple[str, str], list] = {(k, what): [] for k, _ in runtimes for what in ("calls", "loop")}
     for _ in range(repeats):
-        for key, label in RUNTIMES:
+        for key, label in runtimes:
             d, stock = dirs[key], key == "stock"
             say(f"bench: C host, single calls, {label}")
             runs[key, "calls"].append(run_c_host(exe, ["calls", str(d["trivial"]), str(calls)], stock, call_keys))
@@ -416,7 +459,7 @@ def c_host_bench(
             loop = ["loop", str(d["plant"]), str(d["controller"]), repr(stop_time), repr(step)]
             runs[key, "loop"].append(run_c_host(exe, loop, stock, loop_keys))
     section: dict = {"calls_per_measurement": calls, "calls": {}, "loop": {}}
-    for key, label in RUNTIMES:
+    for key, label in runtimes:
         values, statuses = zip(*runs[key, "calls"], strict=True)
         medians = {k: statistics.median(v[k] for v in values) for k in call_keys}
         section["calls"][key] = {"label": label, **medians, "runs": list(values), "exit_statuses": list(statuses)}
@@ -528,15 +571,20 @@ class BenchReport:
             FMUs, 6 per step), ``python_floor_s`` (the raw loop on the same FMUs over the scenario: the
             math, the adapters and the bridge, below which no Python master goes), ``split_us_per_step``
             (:func:`~mwip_cosim.studies.step_cost.split`), and for the C host ``c_host_loop_us_per_step`` per runtime,
-            ``c_host_loop_gap_us``, ``c_host_calls_gap_us``, ``c_host_stock_over_ours`` per single call and
-            ``c_host_stock_exit_statuses`` (the non-zero ones).
+            ``c_host_loop_gap_us``, ``c_host_calls_gap_us``, ``c_host_stock_over_ours`` per single call,
+            ``c_host_ours_over_other`` (with ``bench --against``: per single call and ``loop`` per step; else
+            empty) and ``c_host_stock_exit_statuses`` (the non-zero ones).
         """
         res, n, c = self.results, self.steps, self.c_host
         floor = res["raw ctypes loop, same FMUs"]["median_s"]
         fmus_cost = res["raw ctypes loop, same FMUs"]["us_per_step"]
         trivial = res["raw ctypes loop, trivial FMUs"]["us_per_step"]
         ours, stock = c["calls"]["ours"], c["calls"]["stock"]
-        loop = {k: c["loop"][k]["wall_s"] / n * 1e6 for k, _ in RUNTIMES}
+        loop = {k: c["loop"][k]["wall_s"] / n * 1e6 for k in c["loop"]}
+        against = {}
+        if "other" in c["calls"]:  # bench --against: ours over the other build's, per call and per step
+            other = c["calls"]["other"]
+            against = {k: ours[k] / other[k] for k, _ in C_HOST_CALLS} | {"loop": loop["ours"] / loop["other"]}
         return {
             "against_raw_loop": {name: r["median_s"] / floor for name, r in res.items()},
             "master_overhead_us_per_step": res["mwip-cosim"]["us_per_step"] - fmus_cost,
@@ -548,6 +596,7 @@ class BenchReport:
             # 1 value): twice each single call, roughly.
             "c_host_calls_gap_us": 2 * sum(stock[k] - ours[k] for k, _ in C_HOST_CALLS),
             "c_host_stock_over_ours": {k: stock[k] / ours[k] for k, _ in C_HOST_CALLS},
+            "c_host_ours_over_other": against,
             "c_host_stock_exit_statuses": sorted(
                 {s for k in ("calls", "loop") for s in c[k]["stock"]["exit_statuses"] if s}
             ),
@@ -600,7 +649,8 @@ def measure_bench(
         End time of each of those co-simulations [s].
     against : tuple of str, optional
         ``(cli, fmus)``: another build's ``mwip-cosim`` and FMUs, whose ``simulate`` process is timed
-        beside ours (:func:`stepping_against`).
+        beside ours (:func:`stepping_against`), and whose runtime runs in the C host beside ours
+        (:func:`c_host_fmus`); each of our figures is judged against it (:data:`AGAINST_GOAL`).
 
     Returns
     -------
@@ -665,14 +715,16 @@ def measure_bench(
             stepping = stepping_against(*against, fmus_dir, repeats, stop_time, step, tmp)
         c_host = c_host_bench(
             # The stock runtime's FMUs, for the C host's comparison only (this folder, never shipped).
-            c_host_fmus(fmus_dir, tmp / "stock", trivial["plant"]),
+            c_host_fmus(fmus_dir, tmp / "stock", trivial["plant"], Path(against[1]) if against else None),
             tmp / "c_host",
             repeats,
             stop_time,
             step,
             progress=say,
         )
-    for key, label in RUNTIMES:
+    for key, label in (*RUNTIMES, OTHER_RUNTIME):
+        if key not in c_host["loop"]:
+            continue
         loop = c_host["loop"][key]
         results[f"C host loop, {label}"] = {
             "median_s": loop["wall_s"],
@@ -730,6 +782,32 @@ def measure_bench(
         value = measured[what] if against is None else measured[what] / measured[against]
         key = "value" if against is None else "ratio"
         goals.append({"what": what, "against": against, key: value, "goal": limit, "met": value <= limit})
+    if "other" in c_host["calls"]:  # bench --against: no figure more than AGAINST_GOAL times the other build's
+        other_label = OTHER_RUNTIME[1]
+        pairs = [
+            (f"C host {label}, our runtime", c_host["calls"]["ours"][k], c_host["calls"]["other"][k], label)
+            for k, label in C_HOST_CALLS
+        ]
+        pairs.append(
+            (
+                "C host loop, our runtime",
+                measured["C host loop, our runtime"],
+                measured[f"C host loop, {other_label}"],
+                "loop",
+            )
+        )
+        for what, mine, theirs, label in pairs:
+            ratio = mine / theirs
+            against_name = f"C host {label}, {other_label}"
+            goals.append(
+                {
+                    "what": what,
+                    "against": against_name,
+                    "ratio": ratio,
+                    "goal": AGAINST_GOAL,
+                    "met": ratio <= AGAINST_GOAL,
+                }
+            )
     wall_goal = {"goal_s": 1.0, "measured_s": ours, "met": ours <= 1.0}
     return BenchReport(
         stop_time,
@@ -747,9 +825,6 @@ def measure_bench(
         integrator,
     )
 
-
-#: The stepping goal against another build of the project (issue 16: at least 2.5x faster than 6c2cb28).
-STEPPING_GOAL = 1 / 2.5
 
 #: Steps of the short run whose time is subtracted: the process's start, imports, setup and exit.
 SHORT_RUN_STEPS = 10
@@ -833,7 +908,8 @@ def stepping_against(
         ``ours``, ``ours, CSV in-process`` (``MWIP_COSIM_CSV_HELPER=0``: the CSV written at the end in
         this process, as the other build writes it) and ``other``, each with ``stepping_s`` (median),
         ``long_s``, ``short_s`` (runs), ``exit_statuses`` and ``command``; ``speedup`` (other over ours),
-        ``speedup_csv_in_process``, ``goal`` (the least speedup) and ``met``.
+        ``speedup_csv_in_process``, ``ratio`` (ours over other), ``goal`` (:data:`AGAINST_GOAL`, the most
+        ratio) and ``met``.
     """
     from mwip_cosim.master.simulation import CSV_HELPER
 
@@ -864,12 +940,14 @@ def stepping_against(
         mine = result[key]["stepping_s"]
         return result["other"]["stepping_s"] / mine if mine > 0 else math.nan
 
-    ratio = speedup("ours")
+    mine, theirs = result["ours"]["stepping_s"], result["other"]["stepping_s"]
+    ratio = mine / theirs if mine > 0 and theirs > 0 else math.nan
     return result | {
-        "speedup": ratio,
+        "speedup": speedup("ours"),
         "speedup_csv_in_process": speedup("ours, CSV in-process"),
-        "goal": 1 / STEPPING_GOAL,
-        "met": ratio >= 1 / STEPPING_GOAL,
+        "ratio": ratio,
+        "goal": AGAINST_GOAL,
+        "met": ratio <= AGAINST_GOAL,
     }
 
 
