@@ -287,6 +287,33 @@ def test_a_refused_step_is_an_error_and_a_restored_state_steps_on_not_terminated
     assert plant("fmi2FreeFMUstate", ctypes.byref(state)) == OK
 
 
+def test_a_step_whose_end_is_not_finite_is_refused_before_the_slave(plant):
+    """t and h finite, t + h not (2**1023 + 2**1023 overflows): refused at the entry, the state unchanged."""
+    assert plant.step(0.0, 1e-3) == OK
+    before = plant.handle.get(*STATE)
+    plant.messages()
+    assert plant.step(2.0**1023, 2.0**1023) == ERROR
+    (message,) = plant.messages()
+    assert "refused: the communication step must be finite and > 0, the time finite" in message
+    assert plant.handle.get(*STATE) == before
+
+
+def test_reset_clears_the_time_and_the_flag_that_an_fmu_state_carries(plant):
+    """After fmi2Reset: instantiated, fmi2LastSuccessfulTime 0, fmi2Terminated false.
+
+    The status calls are not allowed in instantiated and fmi2SetupExperiment sets the time again, so
+    they cannot tell; an FMU state taken right after the reset carries all three in its header.
+    """
+    for k in range(3):
+        assert plant.step(k * 1e-3, 1e-3) == OK
+    assert plant.last_successful_time() == (OK, pytest.approx(3e-3, abs=1e-15))
+    assert plant("fmi2Reset") == OK
+    state = plant.get_state()
+    magic, _, index, flags, time, _ = HEADER.unpack_from(plant.serialize(state))
+    assert (magic, index, flags, time) == (b"MWIPstat", 0, 0, 0.0)  # index 0: instantiated
+    assert plant("fmi2FreeFMUstate", ctypes.byref(state)) == OK
+
+
 def test_after_a_refused_step_reset_gives_a_fresh_instance(plant):
     """The other way on from the error state: fmi2Reset, to instantiated; initialize and step again."""
     assert plant.step(0.0, 1e-3) == OK and plant.step(1e-3, -1.0) == ERROR
