@@ -43,8 +43,10 @@ OLDEST_WORKING = (3, 9)
 FAILURE_REASON = {
     (2, 7): "lacks functions of the Python stable ABI",  # no PyUnicode_*/PyBytes_* of Python 3
     (3, 6): "SyntaxError: future feature annotations is not defined",  # PEP 563 is 3.7+
-    (3, 7): "ImportError: cannot import name 'Literal'",  # pythonfmu 0.7 imports typing.Literal (3.8+)
-    (3, 8): "TypeError: 'type' object is not subscriptable",  # tuple[float, ...] at import (3.9+)
+    # tuple[float, ...] at import (3.9+). 3.7 would also miss typing.Literal (3.8+) in pythonfmu 0.7, but the
+    # FMU's package imports its core before its own copy of pythonfmu, so the core's error comes first.
+    (3, 7): "TypeError: 'type' object is not subscriptable",
+    (3, 8): "TypeError: 'type' object is not subscriptable",
 }
 #: The closed loop beyond 5 s, so that late_max_abs_theta_b (max |theta_b| for t >= 5 s) is not 0.
 STOP, STEP = "6.0", "0.001"
