@@ -33,6 +33,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from signals import default_sigint
 from tools import require_tool
 
 from mwip_cosim.build import c_host_env
@@ -121,7 +122,12 @@ def sanitized_fmus(sanitized, unpacked, raising_fmu, state_slave_fmu, tmp_path_f
 def run_sanitized(exe: Path, *args: object, env: dict[str, str] | None = None, timeout: float = 300):
     """Run ``exe`` with the sanitizers' environment; the completed process (stdout and stderr as text)."""
     return subprocess.run(
-        [str(exe), *map(str, args)], capture_output=True, text=True, env=env or host_env(), timeout=timeout
+        [str(exe), *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=env or host_env(),
+        timeout=timeout,
+        preexec_fn=default_sigint,  # the loop and threads modes report whether SIGINT's action is back to the default
     )
 
 
