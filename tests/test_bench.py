@@ -110,17 +110,28 @@ def test_a_process_that_writes_no_result_file_is_an_error(tmp_path):
         written_after([sys.executable, "-c", "import sys; sys.exit(3)"], tmp_path / "none.csv")
 
 
-def test_c_host_late_errors_of_both_runtimes_agree(fmus, tmp_path):
-    """Past 5 s (where the late error starts), our runtime and the stock one compute the same loop."""
+@pytest.fixture(scope="module")
+def c_host_section(fmus, tmp_path_factory) -> dict:
+    """One C-host bench, past 5 s (where the late error starts), with our FMUs standing for another build too.
+
+    Built once for the tests below: the stock FMUs and the donated binary take most of its time.
+    """
+    tmp = tmp_path_factory.mktemp("c_host_bench")
     section = c_host_bench(
-        c_host_fmus(fmus, tmp_path / "built"),
-        tmp_path / "c_host",
+        c_host_fmus(fmus, tmp / "built", other_fmus=fmus),
+        tmp / "c_host",
         repeats=1,
         stop_time=6.0,
         step=1e-3,
         calls=1000,
     )
     _check_c_host(section)
+    return section
+
+
+def test_c_host_late_errors_of_both_runtimes_agree(c_host_section):
+    """Past 5 s, our runtime and the stock one compute the same loop."""
+    section = c_host_section
     ours_loop, stock_loop = section["loop"]["ours"], section["loop"]["stock"]
     assert ours_loop["late_max_abs_theta_b"] > 0
     for name in ("late_max_abs_theta_b", "theta_b_end"):
@@ -140,21 +151,13 @@ def test_a_stock_run_that_aborts_at_exit_after_complete_output_is_recorded(tmp_p
         run_c_host(host, ["calls", "PLANT", "10"], False, keys)  # our runtime: an abort is a failure
 
 
-def test_c_host_runs_another_builds_runtime_beside_ours(fmus, tmp_path):
+def test_c_host_runs_another_builds_runtime_beside_ours(c_host_section):
     """``bench --against`` in the C host: the other build's FMUs for the loop, its binary in our trivial plant.
 
     Our own FMUs stand for the other build here: both loops compute the same trajectory, the trivial plant
-    with the donated binary answers every call, and the ratios are reported (not judged: a measurement).
+    with the donated binary answers every call (the ratios are a measurement, not asserted here).
     """
-    section = c_host_bench(
-        c_host_fmus(fmus, tmp_path / "built", other_fmus=fmus),
-        tmp_path / "c_host",
-        repeats=1,
-        stop_time=1.0,
-        step=1e-3,
-        calls=1000,
-    )
-    _check_c_host(section)
+    section = c_host_section
     other, ours = section["loop"]["other"], section["loop"]["ours"]
     assert set(section["calls"]["other"]["exit_statuses"]) | set(other["exit_statuses"]) == {0}
     assert all(section["calls"]["other"][k] > 0 for k, _ in C_HOST_CALLS)
