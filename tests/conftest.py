@@ -56,8 +56,9 @@ def verified_fmus(tmp_path_factory) -> Path:
     return out
 
 
-def build_test_slave(out: Path, script: str, class_name: str) -> Path:
-    """Build a test slave of ``tests/slaves`` into ``out`` with the project's runtime.
+def build_test_slave(out: Path, script: str, class_name: str, binaries: dict[str, Path] | None = None) -> Path:
+    """Build a test slave of ``tests/slaves`` into ``out`` with the project's runtime (``binaries``: by
+    platform, as :func:`mwip_cosim.build.build_python_fmu` takes them; linux64 only by default).
 
     The slaves are plain pythonfmu scripts. Their FMU carries them as a package of its own, as ours
     (an FMU imports only what it carries, under its own names, and the standard library): the slave,
@@ -80,7 +81,7 @@ def build_test_slave(out: Path, script: str, class_name: str) -> Path:
     shutil.copy(source_dir() / f"{PYTHONFMU_API.replace('.', '/')}.py", package / "pythonfmu_api.py")
     fmu = out / f"{class_name}.fmu"
     return build_python_fmu(
-        package, stem, class_name, fmu, f"{stem}_entry", None, "pythonfmu_api", needsExecutionTool=False
+        package, stem, class_name, fmu, f"{stem}_entry", binaries, "pythonfmu_api", needsExecutionTool=False
     )
 
 

@@ -65,6 +65,8 @@ CRASH_TEXTS = (
     "malloc(): ",
     "Fatal Python error",
     "core dumped",
+    "Unhandled exception",  # Wine's, for a Windows process that crashed (tests/test_windows.py)
+    "Unhandled page fault",
 )
 
 #: One fmpy life: ``python -c FMPY_LIFE PLANT_DIR CONTROLLER_DIR STEPS STEP``, a normal exit at its end.
@@ -126,7 +128,7 @@ class Life:
     """How one process life ended."""
 
     index: int
-    kind: str  # "fmpy" or "c_host"
+    kind: str  # "fmpy", "c_host"; "wine_python", "wine_c_host" (tests/test_windows.py)
     returncode: int | None  # None: timed out (and killed)
     seconds: float
     value: float | None = None  # the closed loop's last theta_b
@@ -198,7 +200,14 @@ def life_environment(base: dict[str, str], perturb: bool) -> dict[str, str]:
 
 
 def parse_value(stdout: str) -> float | None:
-    """The last ``theta_b_end=...`` of a life's output (the C host prints it after its loop)."""
+    """The last ``theta_b_end=...`` of a life's output (the C host prints it after its loop), or the ``end``
+    (``float.hex``) of the JSON object that ``tests/ctypes_host.py loop`` prints."""
+    lines = stdout.strip().splitlines()
+    if lines and lines[-1].startswith("{"):
+        try:
+            return float.fromhex(json.loads(lines[-1])["end"])
+        except (ValueError, KeyError, TypeError):
+            return None
     for token in reversed(stdout.split()):
         if token.startswith("theta_b_end="):
             try:
@@ -212,7 +221,7 @@ def run_life(index: int, command: list[str], env: dict[str, str], kind: str, tim
     """Run one life to its end and record it."""
     t0 = time.perf_counter()
     try:
-        p = subprocess.run(command, capture_output=True, text=True, env=env, timeout=timeout)
+        p = subprocess.run(command, capture_output=True, text=True, env=env, timeout=timeout, stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired as exc:
         stderr = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else exc.stderr or ""
         return Life(index, kind, None, time.perf_counter() - t0, None, crash_texts(stderr), stderr[-2000:])
@@ -287,14 +296,36 @@ def run_campaign(
                 return run_life(index, fmpy_command, python_env, "fmpy", timeout)
             return run_life(index, c_command, c_env, "c_host", timeout)
 
-        t0 = time.perf_counter()
-        results = []
-        with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-            for future in concurrent.futures.as_completed([pool.submit(life, i) for i in range(lives)]):
-                results.append(future.result())
-                if progress:
-                    progress(results[-1])
-        return Campaign(sorted(results, key=lambda r: r.index), time.perf_counter() - t0, jobs)
+        return run_lives(life, lives, jobs, progress)
+
+
+def run_lives(life, lives: int, jobs: int, progress=None) -> Campaign:
+    """Run ``life(index)`` for ``lives`` indices, ``jobs`` at a time; each returns its :class:`Life`.
+
+    Parameters
+    ----------
+    life : callable
+        ``life(index) -> Life``: one process, run to its end (:func:`run_life`).
+    lives : int
+        Number of processes.
+    jobs : int
+        Processes at a time.
+    progress : callable, optional
+        Called with every :class:`Life` as it ends.
+
+    Returns
+    -------
+    Campaign
+        Every life, in index order.
+    """
+    t0 = time.perf_counter()
+    results = []
+    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
+        for future in concurrent.futures.as_completed([pool.submit(life, i) for i in range(lives)]):
+            results.append(future.result())
+            if progress:
+                progress(results[-1])
+    return Campaign(sorted(results, key=lambda r: r.index), time.perf_counter() - t0, jobs)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,7 +6,9 @@ Every platform an FMU lists has a binary built from the one source of the runtim
 (``pip install .[cross]``: the ``ziglang`` package, run as ``python -m ziglang cc``). A platform
 that cannot be built is not listed; pythonfmu's stock binaries never ship.
 
-Only linux64 is run here. Of the other two, what can be checked without running them is checked
+linux64 is run everywhere in the suite, win64 under Wine with the official Windows CPython
+(``tests/test_windows.py``, which also runs the C host built for win64 by :func:`cross_compile_c_host`),
+darwin64 nowhere. Of the two cross builds, what can be checked without running them is checked
 (:func:`binary_problems`), and the same check runs on linux64: the file is an x86-64 shared library
 of its platform; it exports every FMI 2.0 co-simulation function (:func:`fmi2_cosimulation_functions`)
 and nothing else; and it links no Python library at load time (no libpython, ``python3*.dll`` or
@@ -29,6 +31,7 @@ from mwip_cosim.build.native import (
     LIBRARY_EXTENSIONS,
     RUNTIME_CFLAGS,
     RUNTIME_SOURCES,
+    C_HOST_SOURCE,
     BuildError,
     compile_c,
     compile_runtime,
@@ -163,6 +166,40 @@ def cross_compile_runtime(platform: str, out: Path) -> Path:
         f"cross-compiling the FMU runtime for {platform} with zig",
         cwd=directory,
     )
+
+
+def cross_compile_c_host(exe: Path, platform: str = "win64") -> Path:
+    """Compile the plain C host (:data:`~.build.C_HOST_SOURCE`) for ``platform`` with zig, into ``exe``.
+
+    The same source as the linux64 host (:func:`~.build.compile_c_host`); on Windows it loads
+    ``binaries/win64/<id>.dll`` with LoadLibrary; zig links MinGW's winpthreads statically, so
+    that the executable needs only the system's DLLs (the UCRT and kernel32).
+
+    Parameters
+    ----------
+    exe : pathlib.Path
+        The executable to write (``fmi_host.exe``).
+    platform : str, optional
+        ``win64`` (the only one with a host built: darwin64 cannot be run here).
+
+    Returns
+    -------
+    pathlib.Path
+        ``exe``.
+
+    Raises
+    ------
+    BuildError
+        For another platform, without zig, or if it fails.
+    """
+    if platform != "win64":
+        raise BuildError(f"no C host is built for {platform!r}; only for win64")
+    zig = zig_command()
+    if zig is None:
+        raise BuildError("cross-compiling the C host for win64 needs zig: pip install ziglang (the 'cross' extra)")
+    command = [*zig, "cc", "-target", CROSS_PLATFORMS[platform]]
+    what = f"cross-compiling the C host for {platform} with zig"
+    return compile_c(command, (C_HOST_SOURCE,), Path(exe), ("-O2",), (), what, cwd=Path(exe).parent)
 
 
 class _UnreadableError(Exception):

@@ -44,9 +44,8 @@
  * command ran to its end (the statuses are for the caller to judge), 1 on a usage or load error.
  */
 #define _GNU_SOURCE /* pthread_barrier_t */
-#include <dlfcn.h>
 #include <math.h>
-#include <pthread.h>
+#include <pthread.h> /* on Windows: MinGW's winpthreads, which zig cc links statically */
 #include <signal.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -54,6 +53,39 @@
 #include <string.h>
 #include <time.h>
 #include <unistd.h>
+
+#ifdef _WIN32
+/*
+ * win64 (zig cc -target x86_64-windows-gnu; run under Wine by tests/test_windows.py): the binary is
+ * binaries/win64/<id>.dll, loaded with LoadLibrary and no Python in the process; the resource URI is
+ * file:///C:/dir; the resident set is the working set. Everything else is the same code.
+ */
+#include <windows.h>
+#ifndef PSAPI_VERSION
+#define PSAPI_VERSION 2 /* K32GetProcessMemoryInfo, in kernel32.dll */
+#endif
+#include <psapi.h>
+#define PLATFORM_FOLDER "win64"
+#define LIBRARY_EXTENSION "dll"
+static char dl_message[64];
+static void* dlopen_library(const char* path) {
+    HMODULE module = LoadLibraryExA(path, NULL, LOAD_WITH_ALTERED_SEARCH_PATH);
+    snprintf(dl_message, sizeof dl_message, "LoadLibrary failed, error %lu", (unsigned long)GetLastError());
+    return (void*)module;
+}
+static void* dlsym(void* handle, const char* name) {
+    void* f = (void*)GetProcAddress((HMODULE)handle, name);
+    snprintf(dl_message, sizeof dl_message, "GetProcAddress failed, error %lu", (unsigned long)GetLastError());
+    return f;
+}
+static int dlclose(void* handle) { return FreeLibrary((HMODULE)handle) ? 0 : -1; }
+static const char* dlerror(void) { return dl_message; }
+#else
+#include <dlfcn.h>
+#define PLATFORM_FOLDER "linux64"
+#define LIBRARY_EXTENSION "so"
+static void* dlopen_library(const char* path) { return dlopen(path, RTLD_NOW | RTLD_LOCAL); }
+#endif
 
 #include "fmi2FunctionTypes.h"
 #include "model_description.h"
@@ -128,9 +160,16 @@ static void fmu_open(Fmu* fmu, const char* dir) {
         fprintf(stderr, "%s: no modelIdentifier or guid\n", path);
         exit(1);
     }
+#ifdef _WIN32
+    /* C:\\dir as file:///C:/dir */
+    snprintf(fmu->resources, sizeof fmu->resources, "file:///%s/resources", dir);
+    for (char* c = fmu->resources; *c; c++)
+        if (*c == '\\') *c = '/';
+#else
     snprintf(fmu->resources, sizeof fmu->resources, "file://%s/resources", dir);
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, fmu->identifier);
-    fmu->handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+#endif
+    snprintf(path, sizeof path, "%s/binaries/" PLATFORM_FOLDER "/%s." LIBRARY_EXTENSION, dir, fmu->identifier);
+    fmu->handle = dlopen_library(path);
     if (!fmu->handle) {
         printf("dlopen: %s\n", dlerror());
         exit(1);
@@ -306,11 +345,18 @@ static void* one_call(void* arg) {
 }
 
 static long rss_kb(void) {
+#ifdef _WIN32
+    PROCESS_MEMORY_COUNTERS counters;
+    return K32GetProcessMemoryInfo(GetCurrentProcess(), &counters, sizeof counters)
+               ? (long)(counters.WorkingSetSize / 1024)
+               : 0;
+#else
     long size = 0, resident = 0;
     FILE* f = fopen("/proc/self/statm", "r");
     if (f && fscanf(f, "%ld %ld", &size, &resident) != 2) resident = 0;
     if (f) fclose(f);
     return resident * (sysconf(_SC_PAGESIZE) / 1024);
+#endif
 }
 
 static int short_threads(const char* dir, int n) {
@@ -597,9 +643,15 @@ int main(int argc, char** argv) {
                    loops[i].end, loops[i].failed);
         printf("wall_s=%.6f\n", wall);
         /* The FMUs hold SIGINT back during their long calls: after them, the host's action is back. */
+#ifdef _WIN32
+        void (*action)(int) = signal(SIGINT, SIG_DFL); /* the C runtime's: read by swapping it back */
+        signal(SIGINT, action);
+        printf("sigint_action=%s\n", action == SIG_DFL ? "default" : "changed");
+#else
         struct sigaction action;
         sigaction(SIGINT, NULL, &action);
         printf("sigint_action=%s\n", action.sa_handler == SIG_DFL ? "default" : "changed");
+#endif
         return 0;
     }
     if (strcmp(mode, "race") == 0 && argc >= 4) {
@@ -678,9 +730,9 @@ int main(int argc, char** argv) {
     if (strcmp(mode, "calls") == 0 && argc >= 4) {
         fmu_open(&fmu, argv[2]);
         fmi2Component c = started(&fmu, "instance", 0);
-        static const char* OUT[4] = {"theta_w", "omega_w", "theta_b", "omega_b"};
+        static const char* OUTPUTS[4] = {"theta_w", "omega_w", "theta_b", "omega_b"};
         fmi2ValueReference out[4], in = vr_of(&fmu, "u");
-        for (int i = 0; i < 4; i++) out[i] = vr_of(&fmu, OUT[i]);
+        for (int i = 0; i < 4; i++) out[i] = vr_of(&fmu, OUTPUTS[i]);
         int n = atoi(argv[3]);
         double x[4], u = 0.0, t0;
         t0 = now();

@@ -60,7 +60,7 @@
 PythonApi py;
 
 static int start_status = 1; /* 1: not tried yet, 0: started, -1: failed (message in start_error) */
-static char start_error[2048];
+static char start_error[3072];
 static THREAD_LOCAL int thread_ready;
 
 /* The start lock's wait bound without MWIP_START_LOCK_TIMEOUT, in seconds. A start holds the lock
@@ -87,7 +87,12 @@ typedef HMODULE Library;
 typedef HANDLE ProcessLock;
 static void* symbol(Library lib, const char* name) { return (void*)GetProcAddress(lib, name); }
 /* A full path's dependencies (vcruntime140.dll ...) are searched beside it first. */
-static Library open_library(const char* path) { return LoadLibraryExA(path, NULL, LOAD_WITH_ALTERED_SEARCH_PATH); }
+static Library open_library(const char* path) {
+    /* A bare name (python313.dll) is searched for in the standard order (search_places); the altered
+     * search path is defined for a full path only. */
+    int bare = !strchr(path, '\\') && !strchr(path, '/');
+    return LoadLibraryExA(path, NULL, bare ? 0 : LOAD_WITH_ALTERED_SEARCH_PATH);
+}
 static const char* load_error(void) {
     static char text[64];
     snprintf(text, sizeof text, "LoadLibrary failed, error %lu", (unsigned long)GetLastError());
@@ -286,6 +291,45 @@ static int search_name(int index, char* out, size_t size) {
     return 0;
 }
 
+/* What the search list holds, in words: "python314.dll ... python38.dll, python3.dll" (and the same
+ * for the other platforms' names), for the message of a failed search. */
+static void search_list(char* out, size_t size) {
+    char first[64], last[64], fallback[64];
+    int n = 0;
+    while (search_name(n, last, sizeof last)) n++;
+    search_name(0, first, sizeof first);
+    search_name(n - 2, last, sizeof last);
+    search_name(n - 1, fallback, sizeof fallback);
+    snprintf(out, size, "%s ... %s, %s", first, last, fallback);
+}
+
+#ifdef _WIN32
+static void append_place(char* out, size_t size, const char* what, const char* place) {
+    size_t used = strlen(out);
+    if (used + 1 < size) snprintf(out + used, size - used, "%s%s %s", used ? ", " : "", what, place);
+}
+
+/* The folders where LoadLibrary looked for a bare name, in its order (the standard search order for
+ * desktop applications, SafeDllSearchMode on, no folders added by the host): the host's folder, the
+ * system folder, the Windows folder, the current folder, then PATH, as this process has them now. */
+static void search_places(char* out, size_t size) {
+    char dir[MAX_PATH + 1], path[8192];
+    out[0] = '\0';
+    DWORD n = GetModuleFileNameA(NULL, dir, MAX_PATH);
+    if (n && n < MAX_PATH) {
+        dir[n] = '\0';
+        char* slash = strrchr(dir, '\\');
+        if (slash) *slash = '\0';
+        append_place(out, size, "the host's folder", dir);
+    }
+    if (GetSystemDirectoryA(dir, MAX_PATH)) append_place(out, size, "the system folder", dir);
+    if (GetWindowsDirectoryA(dir, MAX_PATH)) append_place(out, size, "the Windows folder", dir);
+    if (GetCurrentDirectoryA(MAX_PATH, dir)) append_place(out, size, "the current folder", dir);
+    DWORD length = GetEnvironmentVariableA("PATH", path, sizeof path);
+    append_place(out, size, "PATH", length && length < sizeof path ? path : length ? "(longer than 8 KiB)" : "(not set)");
+}
+#endif
+
 static int resolve(Library lib, char* missing, size_t size) {
     int ok = 1;
     missing[0] = '\0';
@@ -384,11 +428,22 @@ static int start_locked(Library lib, const char* recorded) {
             if (lib) source = name;
         }
         if (!lib) {
+            char names[256];
+            search_list(names, sizeof names);
+#ifdef _WIN32
+            char places[1536];
+            search_places(places, sizeof places);
+            snprintf(start_error, sizeof start_error,
+                     "no Python interpreter in this process and no Python DLL could be loaded: MWIP_LIBPYTHON is "
+                     "not set, and none of %s is in the DLL search path (%s); set MWIP_LIBPYTHON to the full path "
+                     "of a CPython 3 pythonXY.dll (C:\\...\\python313.dll), or add its folder to PATH",
+                     names, places);
+#else
             snprintf(start_error, sizeof start_error,
                      "no Python interpreter in this process and no libpython could be loaded (tried%s then the "
-                     "search list libpython3.14 ... libpython3.8, libpython3: not found); set MWIP_LIBPYTHON to "
-                     "the path of a CPython 3 shared library",
-                     tried[0] ? tried : " nothing recorded;");
+                     "search list %s: not found); set MWIP_LIBPYTHON to the path of a CPython 3 shared library",
+                     tried[0] ? tried : " nothing recorded;", names);
+#endif
             return -1;
         }
     }
