@@ -10,7 +10,7 @@ object: the statuses (names, as the standard has them), the log lines, and the v
   ctypes_host.py loop PLANT CONTROLLER STOP STEP
       The closed loop, Gauss-Seidel in mwip-cosim's exchange order (as the C host's ``loop``), then
       fmi2Terminate, fmi2FreeInstance and the unload of both binaries; ``late`` is max |theta_b| over
-      t >= 5 s, ``end`` the last theta_b.
+      t >= 5 s, ``end`` the last theta_b, ``not_ok`` the calls above fmi2OK (then the exit code is 1).
   ctypes_host.py state PLANT
       FMU state round trips: the state at 1 ms, got and serialized; steps to 50 ms; the state set
       back, and the deserialized bytes too: the outputs, fmi2LastSuccessfulTime and the next step.
@@ -61,8 +61,9 @@ LOG: list = []
 
 @LOGGER
 def _logger(env, name, status, category, message):
-    # The message is a printf format; our runtime sends a '%' of its text as '%%' (no arguments).
-    LOG.append(f"[{name.decode()} {STATUS[status]}] {message.decode(errors='replace').replace('%%', '%')}")
+    # The message is a printf format, kept as it came: our runtime sends a '%' of its text as '%%' and no
+    # arguments, which the tests check on the raw text.
+    LOG.append(f"[{name.decode()} {STATUS[status]}] {message.decode(errors='replace')}")
 
 
 CALLBACKS = Callbacks(_logger, ALLOCATE(_crt.calloc), FREE(_crt.free), STEP_FINISHED(0), None)
@@ -316,15 +317,16 @@ def pair(plant_dir: str) -> dict:
 
 def reload(plant_dir: str, n: str) -> dict:
     """Load, use, free and unload the binary ``n`` times (see the module's docstring)."""
-    ends, unloaded = [], []
+    ends, loaded, unloaded = [], [], []
     for _ in range(int(n)):
         fmu = Fmu(plant_dir)
+        loaded.append(_mapped(fmu.path))  # the check of the unload sees a loaded binary
         inst = Instance(fmu, "plant")
         inst.initialize(theta_b0=0.1)
         ends.append(_trajectory([inst], 10)[0][-1])
         inst.free()
         unloaded.append(fmu.unload())
-    return {"ends": ends, "unloaded": unloaded, "log": LOG}
+    return {"ends": ends, "loaded": loaded, "unloaded": unloaded, "log": LOG}
 
 
 COMMANDS = {"loop": loop, "state": state, "init": init, "raise": raise_, "pair": pair, "reload": reload}
@@ -337,8 +339,9 @@ def main(argv: list[str]) -> int:
     command, args = COMMANDS[argv[0]], argv[1:]
     if command is loop:
         args = [args[0], args[1], float(args[2]), float(args[3])]
-    print(json.dumps(command(*args)))
-    return 0
+    result = command(*args)
+    print(json.dumps(result))
+    return 1 if result.get("not_ok") else 0  # a loop with a call above fmi2OK: a failed life
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ CPython 3.11). The Linux figures they are compared with are the same host's on l
 CPython 3.13 (pyenv's), where the core is pure Python too; the two differ only in the C library's
 ``sin``/``cos`` (Microsoft's UCRT against glibc), hence a relative tolerance of 1e-12, not bit identity.
 
-What Wine does not prove (docs/runtime.md#platforms): a real Windows kernel and loader, hosts built
+What Wine does not prove (docs/runtime.md#windows): a real Windows kernel and loader, hosts built
 with MSVC, CPython builds other than python.org's.
 """
 
@@ -35,7 +35,8 @@ from tools import missing, require_tool
 
 from mwip_cosim.build import c_host_env, unpack_fmu
 
-pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("windows")]  # one prefix, one worker
+# One prefix, one worker; slow: about a minute on that worker, started first (conftest.py) so that it does not end last.
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.xdist_group("windows")]
 
 HERE = Path(__file__).resolve().parent
 HOST = HERE / "ctypes_host.py"
@@ -83,30 +84,30 @@ def win64(directory: Path) -> Path:
     from test_cross_platform import require_zig
 
     require_zig()
-    dll = next((Path(directory) / "binaries" / "win64").glob("*.dll"))
-    assert dll.is_file()
+    dll = next((Path(directory) / "binaries" / "win64").glob("*.dll"), None)
+    assert dll is not None, f"{directory} has no binaries/win64/*.dll"
     return dll
 
 
-def python_host(windows, *args, **env) -> dict:
-    """``ctypes_host.py ARGS`` in the Windows CPython; its JSON (the process must exit 0)."""
-    windows_args = [windows.path(a) if isinstance(a, Path) else a for a in args]
-    p = windows.run(windows.python, windows.path(HOST), *windows_args, env=windows.env(**env))
+def host_json(p: subprocess.CompletedProcess) -> dict:
+    """The JSON that ``ctypes_host.py`` printed; the process must have exited 0."""
     assert p.returncode == 0, f"exit {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
     return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def windows_run(windows, program: Path, *args, **env) -> subprocess.CompletedProcess:
+    """A Windows program with ``args`` (paths as Windows paths); no Python variable in its environment but ``env``."""
+    return windows.run(program, *[windows.path(a) if isinstance(a, Path) else a for a in args], env=windows.env(**env))
+
+
+def python_host(windows, *args, **env) -> dict:
+    """``ctypes_host.py ARGS`` in the Windows CPython: its JSON."""
+    return host_json(windows_run(windows, windows.python, HOST, *args, **env))
 
 
 def linux_host(python: Path, *args) -> dict:
     """The same host on linux64."""
-    p = subprocess.run([str(python), str(HOST), *map(str, args)], capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, f"exit {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
-    return json.loads(p.stdout.strip().splitlines()[-1])
-
-
-def windows_c_host_run(windows, exe: Path, *args, **env) -> subprocess.CompletedProcess:
-    """The win64 C host; its environment has no Python variable but those in ``env``."""
-    windows_args = [windows.path(a) if isinstance(a, Path) else a for a in args]
-    return windows.run(exe, *windows_args, env=windows.env(**env))
+    return host_json(subprocess.run([str(python), str(HOST), *map(str, args)], capture_output=True, text=True))
 
 
 def loop_figures(stdout: str) -> tuple[float, float]:
@@ -190,7 +191,8 @@ def test_a_python_exception_is_fmi2error_with_its_traceback_on_windows(windows, 
     text = "\n".join(run["log"])
     assert "do_step raised a Python exception" in text and "ZeroDivisionError: division by zero" in text, text
     assert "Traceback (most recent call last)" in text and "mwip_test_raising_slave.py" in text, text
-    assert "initialized: 100% of 3 parameters (%d, %s are not formats here)" in text  # a '%' arrives as it was
+    # the runtime sends each '%' of a message as '%%' (the logger's message is a printf format)
+    assert "initialized: 100%% of 3 parameters (%%d, %%s are not formats here)" in text, text
 
 
 def test_two_instances_in_one_windows_process_are_independent(windows, unpacked):
@@ -203,43 +205,42 @@ def test_two_instances_in_one_windows_process_are_independent(windows, unpacked)
 def test_a_binary_unloads_and_reloads_in_one_windows_process(windows, unpacked):
     win64(unpacked["MwipPlant"])
     run = python_host(windows, "reload", unpacked["MwipPlant"], "5")
-    assert run["unloaded"] == [True] * 5  # FreeLibrary took it out of the process each time
+    assert run["loaded"] == [True] * 5 and run["unloaded"] == [True] * 5  # FreeLibrary took it out each time
     assert len(set(run["ends"])) == 1 and run["log"] == []  # the same 10 steps, bit for bit, each time
 
 
-def test_the_windows_c_host_finds_python_through_mwip_libpython(windows, windows_c_host, unpacked, c_host):
+@pytest.fixture(scope="module")
+def linux_c_host_loop(c_host, unpacked) -> tuple[float, float]:
+    """The linux64 C host's paper loop (30 s at 1 ms, TSMC-NDO): late max |theta_b| and the final theta_b."""
+    command = [str(c_host), "loop", str(unpacked["MwipPlant"]), str(unpacked["TsmcNdoController"]), "30", "0.001"]
+    return loop_figures(subprocess.run(command, capture_output=True, text=True, env=c_host_env()).stdout)
+
+
+@pytest.mark.parametrize("found_by", ["MWIP_LIBPYTHON", "PATH"])
+def test_the_windows_c_host_runs_the_paper_loop_as_linuxs(
+    windows, windows_c_host, unpacked, linux_c_host_loop, found_by
+):
     plant, ctrl = unpacked["MwipPlant"], unpacked["TsmcNdoController"]
     win64(plant)
-    dll = windows.path(windows.python_dir / "python313.dll")
-    p = windows_c_host_run(windows, windows_c_host, "loop", plant, ctrl, "30", "0.001", MWIP_LIBPYTHON=dll)
+    # MWIP_LIBPYTHON: the DLL's full path. PATH: its folder in WINEPATH, which Wine puts before the prefix's
+    # PATH, and nothing else: the runtime searches for python3XY.dll by name.
+    if found_by == "MWIP_LIBPYTHON":
+        env = {"MWIP_LIBPYTHON": windows.path(windows.python_dir / "python313.dll")}
+    else:
+        env = {"WINEPATH": windows.path(windows.python_dir)}
+    p = windows_run(windows, windows_c_host, "loop", plant, ctrl, "30", "0.001", **env)
     assert p.returncode == 0, p.stdout + p.stderr
     late, end = loop_figures(p.stdout)
-    linux = subprocess.run(
-        [str(c_host), "loop", str(plant), str(ctrl), "30", "0.001"], capture_output=True, text=True, env=c_host_env()
-    )
-    late_linux, end_linux = loop_figures(linux.stdout)
-    assert close(late, late_linux) and close(end, end_linux), (p.stdout, linux.stdout)
+    late_linux, end_linux = linux_c_host_loop
+    assert close(late, late_linux) and close(end, end_linux), (p.stdout, linux_c_host_loop)
     assert "sigint_action=default" in p.stdout
-
-
-def test_the_windows_c_host_finds_python_on_the_dll_search_path(windows, windows_c_host, unpacked):
-    plant, ctrl = unpacked["MwipPlant"], unpacked["TsmcNdoController"]
-    win64(plant)
-    # WINEPATH: folders Wine puts before the prefix's PATH; the runtime names only python3XY.dll
-    p = windows_c_host_run(
-        windows, windows_c_host, "loop", plant, ctrl, "5", "0.001", WINEPATH=windows.path(windows.python_dir)
-    )
-    assert p.returncode == 0, p.stdout + p.stderr
-    assert loop_figures(p.stdout)[1] != 0.0
 
 
 def test_the_windows_c_host_without_python_gets_null_and_where_it_looked(windows, windows_c_host, unpacked, tmp_path):
     win64(unpacked["MwipPlant"])
     elsewhere = tmp_path / "no python here"
     elsewhere.mkdir()
-    p = windows_c_host_run(
-        windows, windows_c_host, "init", unpacked["MwipPlant"], "1", WINEPATH=windows.path(elsewhere)
-    )
+    p = windows_run(windows, windows_c_host, "init", unpacked["MwipPlant"], "1", WINEPATH=windows.path(elsewhere))
     assert p.returncode == 2 and "instantiate instance failed" in p.stdout, p.stdout + p.stderr
     message = next(line for line in p.stdout.splitlines() if "fmi2Instantiate:" in line)
     # the DLLs searched for, Windows' names, newest first
@@ -252,10 +253,32 @@ def test_the_windows_c_host_without_python_gets_null_and_where_it_looked(windows
     assert "libpython" not in message  # no Linux names on Windows
 
 
+def test_a_python_dll_that_does_not_load_is_named_with_its_error(windows, windows_c_host, unpacked, tmp_path):
+    win64(unpacked["MwipPlant"])
+    folder = tmp_path / "broken"
+    folder.mkdir()
+    (folder / "python313.dll").write_bytes(b"not a DLL")  # found by the search, refused by the loader
+    p = windows_run(windows, windows_c_host, "init", unpacked["MwipPlant"], "1", WINEPATH=windows.path(folder))
+    assert p.returncode == 2, p.stdout + p.stderr
+    message = next(line for line in p.stdout.splitlines() if "fmi2Instantiate:" in line)
+    assert "found in the DLL search path but not loaded: python313.dll (error 193)" in message, message
+    assert "none of" not in message, message
+
+
+def test_a_long_path_is_cut_with_a_mark(windows, windows_c_host, unpacked, tmp_path):
+    win64(unpacked["MwipPlant"])
+    long_path = ";".join(windows.path(tmp_path / f"folder{i:04d}") for i in range(300))  # about 20 KiB
+    p = windows_run(windows, windows_c_host, "init", unpacked["MwipPlant"], "1", WINEPATH=long_path)
+    assert p.returncode == 2, p.stdout + p.stderr
+    message = next(line for line in p.stdout.splitlines() if "fmi2Instantiate:" in line)
+    assert f"PATH {windows.path(tmp_path / 'folder0000')};" in message and " (cut)" in message, message
+    assert message.rstrip().endswith("or add its folder to PATH"), message  # the fix is still there
+
+
 def test_the_windows_c_host_with_a_wrong_mwip_libpython_says_so(windows, windows_c_host, unpacked, tmp_path):
     win64(unpacked["MwipPlant"])
     wrong = windows.path(tmp_path / "python399.dll")
-    p = windows_c_host_run(windows, windows_c_host, "init", unpacked["MwipPlant"], "1", MWIP_LIBPYTHON=wrong)
+    p = windows_run(windows, windows_c_host, "init", unpacked["MwipPlant"], "1", MWIP_LIBPYTHON=wrong)
     assert p.returncode == 2, p.stdout + p.stderr
     assert f"MWIP_LIBPYTHON={wrong} cannot be loaded: LoadLibrary failed, error 126" in p.stdout, p.stdout
 
@@ -305,6 +328,6 @@ def test_a_planted_windows_defect_fails_the_windows_host(windows, unpacked, tmp_
     plant = tmp_path / "MwipPlant"
     shutil.copytree(unpacked["MwipPlant"], plant)
     shutil.copy(planted, plant / "binaries" / "win64" / "MwipPlant.dll")
-    p = windows.run(windows.python, windows.path(HOST), "init", windows.path(plant))
+    p = windows_run(windows, windows.python, HOST, "init", plant)
     assert p.returncode != 0 and "fmi2Instantiate of MwipPlant returned NULL" in p.stderr, p.stdout + p.stderr
     assert "cannot read /Z:" in p.stderr, p.stderr

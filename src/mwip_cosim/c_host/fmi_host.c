@@ -68,8 +68,15 @@
 #define PLATFORM_FOLDER "win64"
 #define LIBRARY_EXTENSION "dll"
 static char dl_message[64];
+/* As a host loads an FMU's DLL so that a dependency beside it is found: by its absolute path, with
+ * backslashes, and the altered search path (defined by Windows for such a path only). */
 static void* dlopen_library(const char* path) {
-    HMODULE module = LoadLibraryExA(path, NULL, LOAD_WITH_ALTERED_SEARCH_PATH);
+    char full[4096];
+    DWORD n = GetFullPathNameA(path, sizeof full, full, NULL);
+    if (n == 0 || n >= sizeof full) snprintf(full, sizeof full, "%s", path);
+    for (char* c = full; *c; c++)
+        if (*c == '/') *c = '\\';
+    HMODULE module = LoadLibraryExA(full, NULL, LOAD_WITH_ALTERED_SEARCH_PATH);
     snprintf(dl_message, sizeof dl_message, "LoadLibrary failed, error %lu", (unsigned long)GetLastError());
     return (void*)module;
 }

@@ -221,7 +221,7 @@ static const char* status_category(fmi2Status status) {
 
 /* A message of the runtime itself (not of the slave). */
 static void runtime_vlog(const Instance* in, fmi2Status status, const char* format, va_list args) {
-    char message[4096];
+    char message[8192]; /* the no-Python message lists a PATH */
     vsnprintf(message, sizeof message, format, args);
     if (status >= fmi2Warning || category_enabled(in, status_category(status)))
         emit(&in->callbacks, in->name, status, status_category(status), message);
@@ -662,7 +662,7 @@ const char* fmi2GetVersion(void) { return fmi2Version; }
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions* functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
-    char error[4096];
+    char error[8192];
     const char* name = instanceName ? instanceName : "";
     if (!functions) return NULL;
     if (!instanceName || !instanceName[0] || !fmuResourceLocation) {

@@ -60,7 +60,7 @@
 PythonApi py;
 
 static int start_status = 1; /* 1: not tried yet, 0: started, -1: failed (message in start_error) */
-static char start_error[3072];
+static char start_error[8192];
 static THREAD_LOCAL int thread_ready;
 
 /* The start lock's wait bound without MWIP_START_LOCK_TIMEOUT, in seconds. A start holds the lock
@@ -86,12 +86,13 @@ static SRWLOCK copy_lock = SRWLOCK_INIT;
 typedef HMODULE Library;
 typedef HANDLE ProcessLock;
 static void* symbol(Library lib, const char* name) { return (void*)GetProcAddress(lib, name); }
-/* A full path's dependencies (vcruntime140.dll ...) are searched beside it first. */
+/* An absolute path's dependencies (vcruntime140.dll ...) are searched beside it first: the altered
+ * search path, which Windows defines for absolute paths only. Anything else (python313.dll, a
+ * relative path) is searched for in the standard order (search_places). */
 static Library open_library(const char* path) {
-    /* A bare name (python313.dll) is searched for in the standard order (search_places); the altered
-     * search path is defined for a full path only. */
-    int bare = !strchr(path, '\\') && !strchr(path, '/');
-    return LoadLibraryExA(path, NULL, bare ? 0 : LOAD_WITH_ALTERED_SEARCH_PATH);
+    int absolute = (path[0] && path[1] == ':' && (path[2] == '\\' || path[2] == '/')) ||
+                   (path[0] == '\\' && path[1] == '\\');
+    return LoadLibraryExA(path, NULL, absolute ? LOAD_WITH_ALTERED_SEARCH_PATH : 0);
 }
 static const char* load_error(void) {
     static char text[64];
@@ -304,29 +305,40 @@ static void search_list(char* out, size_t size) {
 }
 
 #ifdef _WIN32
-static void append_place(char* out, size_t size, const char* what, const char* place) {
+/* Appends "what place" to the list in `out`; a place that the API could not give (its length n is 0,
+ * or the buffer's size or more) is named as such. */
+static void append_place(char* out, size_t size, const char* what, const char* place, DWORD n, DWORD room) {
     size_t used = strlen(out);
-    if (used + 1 < size) snprintf(out + used, size - used, "%s%s %s", used ? ", " : "", what, place);
+    const char* text = n == 0 ? "(not known)" : n >= room ? "(longer than the buffer)" : place;
+    if (used + 1 < size) snprintf(out + used, size - used, "%s%s %s", used ? ", " : "", what, text);
 }
 
-/* The folders where LoadLibrary looked for a bare name, in its order (the standard search order for
- * desktop applications, SafeDllSearchMode on, no folders added by the host): the host's folder, the
- * system folder, the Windows folder, the current folder, then PATH, as this process has them now. */
+/* The folders where LoadLibrary looks for a bare name, in its order: the standard search order for
+ * desktop applications with SafeDllSearchMode on (the default), for a host that added no folders of
+ * its own (SetDllDirectory, AddDllDirectory): the host's folder, the system folder, the 16-bit system
+ * folder, the Windows folder, the current folder, then PATH, as this process has them now. A list
+ * longer than `size` ends in "(cut)". */
 static void search_places(char* out, size_t size) {
-    char dir[MAX_PATH + 1], path[8192];
+    char dir[MAX_PATH + 16], path[32768];
     out[0] = '\0';
     DWORD n = GetModuleFileNameA(NULL, dir, MAX_PATH);
     if (n && n < MAX_PATH) {
         dir[n] = '\0';
         char* slash = strrchr(dir, '\\');
         if (slash) *slash = '\0';
-        append_place(out, size, "the host's folder", dir);
     }
-    if (GetSystemDirectoryA(dir, MAX_PATH)) append_place(out, size, "the system folder", dir);
-    if (GetWindowsDirectoryA(dir, MAX_PATH)) append_place(out, size, "the Windows folder", dir);
-    if (GetCurrentDirectoryA(MAX_PATH, dir)) append_place(out, size, "the current folder", dir);
-    DWORD length = GetEnvironmentVariableA("PATH", path, sizeof path);
-    append_place(out, size, "PATH", length && length < sizeof path ? path : length ? "(longer than 8 KiB)" : "(not set)");
+    append_place(out, size, "the host's folder", dir, n, MAX_PATH);
+    n = GetSystemDirectoryA(dir, MAX_PATH);
+    append_place(out, size, "the system folder", dir, n, MAX_PATH);
+    n = GetWindowsDirectoryA(dir, MAX_PATH);
+    append_place(out, size, "the 16-bit system folder", strcat(dir, "\\System"), n, MAX_PATH);
+    n = GetWindowsDirectoryA(dir, MAX_PATH);
+    append_place(out, size, "the Windows folder", dir, n, MAX_PATH);
+    n = GetCurrentDirectoryA(MAX_PATH, dir);
+    append_place(out, size, "the current folder", dir, n, MAX_PATH);
+    n = GetEnvironmentVariableA("PATH", path, sizeof path);
+    append_place(out, size, "PATH", n ? path : "", n ? n : 1, sizeof path);
+    if (strlen(out) + 1 >= size && size > 8) strcpy(out + size - 7, " (cut)");
 }
 #endif
 
@@ -423,21 +435,36 @@ static int start_locked(Library lib, const char* recorded) {
             if (lib) source = recorded;
             else snprintf(tried, sizeof tried, " the library recorded at build time, %s: %s;", recorded, load_error());
         }
+        char unloadable[512] = ""; /* names found but not loaded: not a DLL, a dependency missing ... */
         for (int i = 0; !lib && search_name(i, name, sizeof name); i++) {
             lib = open_library(name);
             if (lib) source = name;
+#ifdef _WIN32
+            DWORD code = lib ? 0 : GetLastError();
+            size_t used = strlen(unloadable);
+            if (code && code != ERROR_MOD_NOT_FOUND && used + 1 < sizeof unloadable)
+                snprintf(unloadable + used, sizeof unloadable - used, "%s%s (error %lu)", used ? ", " : "", name,
+                         (unsigned long)code);
+#endif
         }
         if (!lib) {
             char names[256];
             search_list(names, sizeof names);
 #ifdef _WIN32
-            char places[1536];
+            char places[6144];
             search_places(places, sizeof places);
-            snprintf(start_error, sizeof start_error,
-                     "no Python interpreter in this process and no Python DLL could be loaded: MWIP_LIBPYTHON is "
-                     "not set, and none of %s is in the DLL search path (%s); set MWIP_LIBPYTHON to the full path "
-                     "of a CPython 3 pythonXY.dll (C:\\...\\python313.dll), or add its folder to PATH",
-                     names, places);
+            if (unloadable[0])
+                snprintf(start_error, sizeof start_error,
+                         "no Python interpreter in this process and no Python DLL could be loaded: MWIP_LIBPYTHON is "
+                         "not set; of %s, found in the DLL search path but not loaded: %s (the search: %s); set "
+                         "MWIP_LIBPYTHON to the full path of a working CPython 3 pythonXY.dll",
+                         names, unloadable, places);
+            else
+                snprintf(start_error, sizeof start_error,
+                         "no Python interpreter in this process and no Python DLL could be loaded: MWIP_LIBPYTHON is "
+                         "not set, and none of %s is in the DLL search path (%s); set MWIP_LIBPYTHON to the full "
+                         "path of a CPython 3 pythonXY.dll (C:\\...\\python313.dll), or add its folder to PATH",
+                         names, places);
 #else
             snprintf(start_error, sizeof start_error,
                      "no Python interpreter in this process and no libpython could be loaded (tried%s then the "
