@@ -10,7 +10,17 @@ from pathlib import Path
 
 import pytest
 
-from verification.mutants import MUTANTS, MutantNotApplicableError, killed, mutation_run, package_dir, prepare
+from verification.mutants import (
+    MUTANTS,
+    MutantNotApplicableError,
+    kill_kinds,
+    killed,
+    markdown_table,
+    mutants_without_fails,
+    mutation_run,
+    package_dir,
+    prepare,
+)
 from verification.mutants import _environment as mutant_environment
 from verification.runner import CLAIM_IDS
 
@@ -96,3 +106,39 @@ def test_a_mutant_kills_only_among_the_claims_its_run_checked():
     assert killed(baseline, run) == ["balance_box"]
     assert killed(baseline, {**run, "crashed": True, "verdicts": {}}) == ["balance_box"]
     assert killed(baseline, {**run, "claims": None, "verdicts": dict(baseline)}) == []
+
+
+def test_each_kill_has_its_kind_and_a_table_names_the_mutants_no_fails_catches():
+    """A kill to fails, to inconclusive, by a raised check, by a crash: told apart in the table and its summary."""
+    baseline = {"balance_box": "holds", "observer_lmi": "holds", "reaching_time": "holds"}
+    strong = {"claims": None, "crashed": False, "raised": ["reaching_time"]}
+    strong["verdicts"] = {"balance_box": "fails", "observer_lmi": "inconclusive", "reaching_time": "inconclusive"}
+    weak = {"claims": None, "crashed": False, "raised": [], "verdicts": {**baseline, "balance_box": "inconclusive"}}
+    crashed = {"claims": None, "crashed": True, "raised": [], "verdicts": {}}
+    assert kill_kinds(baseline, strong) == {
+        "balance_box": "fails",
+        "observer_lmi": "inconclusive",
+        "reaching_time": "raised",
+    }
+    assert kill_kinds(baseline, weak) == {"balance_box": "inconclusive"}
+    assert kill_kinds(baseline, crashed) == dict.fromkeys(baseline, "crashed")
+    assert kill_kinds(baseline, {**weak, "verdicts": dict(baseline)}) == {}
+    rows = [
+        {
+            "id": name,
+            "description": name,
+            "kill_kinds": kill_kinds(baseline, run),
+            "killed": killed(baseline, run),
+            "killed_by_crash": [],
+            "crashed": run["crashed"],
+            "verdicts": run["verdicts"],
+            "error": "",
+        }
+        for name, run in (("strong", strong), ("weak", weak), ("crashed", crashed))
+    ]
+    assert mutants_without_fails(rows) == ["weak", "crashed"]
+    table = {"profile": "quick", "seed": 1, "wall_time_s": 1.0, "baseline": baseline, "mutants": rows}
+    table.update(claims_not_killed=[], claims_killed_only_by_crash=[], mutants_without_fails=["weak", "crashed"])
+    text = "\n".join(markdown_table(table))
+    assert "**Mutants no kill to *fails* catches**" in text and "`weak`, `crashed`" in text, text
+    assert "Every mutant is caught" in "\n".join(markdown_table({**table, "mutants_without_fails": []}))

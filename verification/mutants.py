@@ -13,6 +13,11 @@ towards :func:`claims_not_killed`, so one crash cannot hide a claim that no verd
 
 A claim that no mutant kills is a finding about the verification: its check does not depend on any
 of these defects.
+
+Kills differ in strength (:func:`kill_kinds`): a verdict moved to ``fails`` says the check saw the defect
+and judged it; one moved only to ``inconclusive`` says a premise of the check failed (the loop fell, the
+layer was not reached), or the check raised, or the run crashed. The table records the kind of every
+kill, and lists the mutants that no kill to ``fails`` catches (:func:`mutants_without_fails`).
 """
 
 from __future__ import annotations
@@ -358,6 +363,50 @@ def killed(baseline: dict[str, str], run: dict) -> list[str]:
     return [claim for claim in asked if run["verdicts"].get(claim) != baseline[claim]]
 
 
+def kill_kinds(baseline: dict[str, str], run: dict) -> dict[str, str]:
+    """The kind of each of a mutant's kills (:func:`killed`): what its verdict moved to.
+
+    Parameters
+    ----------
+    baseline : dict
+        Claim id to verdict of the unmutated run.
+    run : dict
+        A result of :func:`run_one`.
+
+    Returns
+    -------
+    dict of str to str
+        Claim id to ``"crashed"`` (the whole run failed), ``"raised"`` (the check raised: inconclusive),
+        or the mutant's verdict (``"fails"``, ``"inconclusive"``, ``"holds-on-domain"``, ...), in the
+        baseline's order.
+    """
+    kinds = {}
+    for claim in killed(baseline, run):
+        if run["crashed"]:
+            kinds[claim] = "crashed"
+        elif claim in run["raised"]:
+            kinds[claim] = "raised"
+        else:
+            kinds[claim] = run["verdicts"][claim]
+    return kinds
+
+
+def mutants_without_fails(mutants: Iterable[dict]) -> list[str]:
+    """The mutants of a table that no kill to ``fails`` catches (their kills are all weaker, or none).
+
+    Parameters
+    ----------
+    mutants : iterable of dict
+        ``mutation_run(...)["mutants"]``.
+
+    Returns
+    -------
+    list of str
+        Mutant ids, in the table's order.
+    """
+    return [m["id"] for m in mutants if "fails" not in m["kill_kinds"].values()]
+
+
 def mutation_run(
     profile: str = MUTATION_PROFILE,
     seed: int = 20141,
@@ -393,9 +442,12 @@ def mutation_run(
     -------
     dict
         ``profile``, ``seed``, ``baseline`` (claim id to verdict), ``mutants`` (one per mutant: ``id``,
-        ``description``, ``file``, ``killed`` (claim ids), ``killed_by_crash`` (those of them whose check
-        raised, or all after a crash), ``crashed`` (the whole run failed), ``verdicts``, ``error``,
-        ``seconds``), ``claims_not_killed``, ``claims_killed_only_by_crash`` and ``wall_time_s``.
+        ``description``, ``file``, ``killed`` (claim ids), ``kill_kinds`` (claim id to kind,
+        :func:`kill_kinds`), ``killed_by_crash`` (those of them whose check raised, or all after a crash),
+        ``crashed`` (the whole run failed), ``verdicts``, ``error``, ``seconds``), ``claims_not_killed``,
+        ``claims_killed_only_by_crash``, ``mutants_without_fails`` (:func:`mutants_without_fails`; in a
+        greedy run a mutant is asked only the claims left to kill, so it may have met no check that
+        could fail) and ``wall_time_s``.
 
     Raises
     ------
@@ -454,7 +506,7 @@ def mutation_run(
     if base["crashed"]:
         raise RuntimeError(f"the unmutated baseline run failed: {base['error']}")
     baseline = base["verdicts"]
-    return {
+    table = {
         "profile": profile,
         "seed": seed,
         "baseline": baseline,
@@ -464,6 +516,7 @@ def mutation_run(
                 "description": m.description,
                 "file": f"mwip/core/{m.file}",
                 "killed": killed(baseline, run),
+                "kill_kinds": kill_kinds(baseline, run),
                 "killed_by_crash": [c for c in killed(baseline, run) if run["crashed"] or c in run["raised"]],
                 "crashed": run["crashed"],
                 "claims": run["claims"],
@@ -482,6 +535,8 @@ def mutation_run(
         ],
         "wall_time_s": round(time.perf_counter() - start, 1),
     }
+    table["mutants_without_fails"] = mutants_without_fails(table["mutants"])
+    return table
 
 
 def markdown_table(mutations: dict) -> list[str]:
@@ -516,6 +571,15 @@ def markdown_table(mutations: dict) -> list[str]:
         ]
     else:
         lines += ["Every claim is killed by at least one mutant.", ""]
+    weak = mutations.get("mutants_without_fails")
+    if weak:
+        lines += [
+            "**Mutants no kill to *fails* catches** (each moved verdicts only to *inconclusive*, or a check "
+            "raised, or it met no check that could fail): " + ", ".join(f"`{m}`" for m in weak),
+            "",
+        ]
+    elif weak == []:
+        lines += ["Every mutant is caught by at least one kill to *fails*.", ""]
     if mutations["claims_killed_only_by_crash"]:
         lines += [
             "Killed only where the check raised (no clean verdict change): "
@@ -555,8 +619,10 @@ __all__ = [
     "Mutant",
     "MutantNotApplicableError",
     "claims_not_killed",
+    "kill_kinds",
     "killed",
     "markdown_table",
+    "mutants_without_fails",
     "mutation_run",
     "package_dir",
     "prepare",

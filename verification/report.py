@@ -344,6 +344,13 @@ def _html_mutations(mutations: dict) -> str:
         if missed
         else "<p>Every claim is killed by at least one mutant."
     )
+    weak = mutations.get("mutants_without_fails")
+    if weak:
+        finding += "</p><p><strong>Mutants no kill to <em>fails</em> catches:</strong> " + ", ".join(
+            f"<code>{html.escape(m)}</code>" for m in weak
+        )
+    elif weak == []:
+        finding += "</p><p>Every mutant is caught by at least one kill to <em>fails</em>."
     return (
         f"<h2>Mutation testing</h2><p>Profile <code>{html.escape(mutations['profile'])}</code>, seed "
         f"{mutations['seed']}, {mutations['wall_time_s']:g} s.</p>{finding}</p>"
