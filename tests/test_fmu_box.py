@@ -89,9 +89,11 @@ def test_the_fmu_claims_hold_on_the_fmus_as_built(records):
     assert all(0.95 < x["ratio_to_envelope"] <= 1.0 for x in a)
     assert all(x["paper_bound_applicable"] and x["ratio_to_global_bound"] < 0.2 for x in a)
     # Measured against the equations of verification.symbolic: eq. (29) to rounding, the FMUs' S to the
-    # trapezoid rule's third-order error.
+    # trapezoid rule's third-order error (2e-5 of a step's change where the body starts at 0.9 rad/s).
     assert all(x["max_rel_Sdot_vs_eq29"] < 1e-11 for x in a)
-    assert all(x["max_rel_step_vs_trapezoid_of_plant_Sdot"] < 1e-5 for x in a)
+    assert all(x["max_rel_step_vs_trapezoid_of_plant_Sdot"] < 1e-4 for x in a)
+    # The samples start the body moving (omega_b(0) in OMEGA_B0_RANGE), as the paper's x(0) does not.
+    assert all(abs(r["sample"]["omega_b0"]) > 0.1 for r in records)
     # The sampled observer decays at least as fast as the LMI's continuous-time bound, and Assumption 1 holds
     # before the bound says it must.
     assert all(x["observer_certified"] and x["max_ratio_to_decay_bound"] < 1.0 for x in a)
@@ -188,7 +190,9 @@ def test_theorem_3s_comparison_bound_takes_p_under_the_held_torque(fmus):
     """Over a step the plant holds u_k: P of (30) at the step's end is the one under u_k, not the one after the
     torque's jump at t_k+1. Taken after the jump, the bound is broken on this sample of the ci profile's box by
     3.5e-4 rad/s, with the plant and the FMUs right; taken under the held torque it holds."""
+    # (a sample of the box before it drew omega_b(0): the body at rest)
     sample = {"sample": 4, "mb": 298.406035, "Ib": 65.400445, "l": 0.223479, "theta_b0": 0.0252982, "tau_ex": 3.56}
+    sample["omega_b0"] = 0.0
     parameters = run_parameters(sample)["B"]
     assert _run_balanced(str(fmus), parameters, HORIZON_B)["internal"]["comparison_bound_holds"]
     b = simulate_closed_loop(fmus, "tsmc-ndo", stop_time=HORIZON_B, step=1e-3, parameters=parameters)

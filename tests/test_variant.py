@@ -96,6 +96,8 @@ def test_dependencies_follow_the_declared_inputs():
         f"controller.c{i}" for i in (1, 2, 3, 4)
     ]
     assert "plant.theta_b0" not in deps["balance_box"] and "plant.theta_b0" in deps["assumption1_paper_scenario"]
+    # The initial rate: no dependency of the box claims, which sample it; one of the paper's scenario.
+    assert "plant.omega_b0" not in deps["balance_box"] and "plant.omega_b0" in deps["assumption1_paper_scenario"]
     # With --box, the sampled body is no dependency of the box claims.
     boxed_deps = Variant.parse({"plant.mb": 300}, UncertaintyBox.default()).depends_on(CLAIM_INPUTS["balance_box"])
     assert not {"plant.mb", "plant.Ib", "plant.l"} & set(boxed_deps) and "plant.Dw" in boxed_deps
@@ -148,12 +150,13 @@ def test_the_variant_reaches_the_fmus_of_the_box_runs(fmus):
     """The variant's gamma is set in both runs' FMUs: judged with it, eq. (29) holds; judged with Table 3's
     gamma while the FMUs run the variant's, the FMUs' S no longer matches the law the claim checks."""
     v = Variant.parse({"controller.gamma": 12.0})
-    sample = {"mb": 260.0, "Ib": 60.0, "l": 0.29, "theta_b0": -0.3, "tau_ex": 20.0}
+    sample = {"mb": 260.0, "Ib": 60.0, "l": 0.29, "theta_b0": -0.3, "omega_b0": 0.5, "tau_ex": 20.0}
     params = run_parameters(sample, v.box_fmu_parameters)
     assert params["A"]["controller.gamma"] == params["B"]["controller.gamma"] == 12.0
     # Run A sets its own (frictionless, constant tau_ex); run B keeps the FMUs' disturbance (eq. 31).
     assert params["A"]["plant.Dw"] == 0.0 and "plant.tau_ex_amplitude" not in params["B"]
     assert params["A"]["plant.theta_b0"] == params["B"]["plant.theta_b0"] == -0.3
+    assert params["A"]["plant.omega_b0"] == params["B"]["plant.omega_b0"] == params["C"]["plant.omega_b0"] == 0.5
     matched = evaluate_sample(str(fmus), sample, v.gains, base=v.box_fmu_parameters)
     assert claim_lyapunov_decrease_fmu([matched]).verdict == HOLDS
     mismatched = evaluate_sample(str(fmus), sample, TSMC_NDO_GAINS, base=v.box_fmu_parameters)

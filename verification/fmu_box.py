@@ -1,12 +1,12 @@
 r"""Closed-loop claims through the FMUs, over the uncertainty box, with Clopper-Pearson bounds.
 
 Each point of a scrambled Sobol sample (:func:`mwip_cosim.scenario.box.draw_samples`, the sweep's
-sampler) over the body parameters of the verification's box, ``theta_b(0)`` and a constant ``tau_ex``
+sampler) over the body parameters of the verification's box, ``theta_b(0)``, ``omega_b(0)`` and a constant ``tau_ex``
 is co-simulated three times by the project's master on the FMU files of the build, the code the FMUs run:
 
 - **run A**, *matched, augmenting function off*: the controller's model is the plant (the sample's body,
   the plant's wheel and g), the plant has no friction, ``tau_ex`` is constant, and ``controller.Tf = 0`` switches
-  ``v`` off, so ``S(0) = c theta_b(0)`` starts outside the boundary layer and the loop must reach
+  ``v`` off, so ``S(0) = omega_b(0) + c theta_b(0)`` starts outside the boundary layer and the loop must reach
   it. Then ``tau_d = (tau_ex, 0)`` is constant (eq. 7); the observer's error decays and Assumption 1
   holds from some ``t1`` on, measured: the setting of Theorem 2, and of the observer's decay certificate
   (eqs. 11-12, the LMI of :mod:`verification.lmi` for the run's nominal model).
@@ -57,8 +57,12 @@ HORIZON_B = 10.0
 STEP = 1e-3
 #: The constant ``tau_ex`` of run A [N.m]: the observer's error starts at ``(tau_ex, 0)``.
 TAU_EX_RANGE = (-40.0, 40.0)
+#: The body's initial rate [rad/s]: the paper starts at rest (0), where the reference v(t) of the cubic
+#: (32)-(33) has no slope to match; a body already moving makes the cubic's omega_b(0) terms count (run B, C)
+#: and moves S(0) = omega_b(0) + c theta_b(0) of run A. The range of the cubic's data in ``lyapunov_decrease``.
+OMEGA_B0_RANGE = (-1.0, 1.0)
 #: Relative tolerance of a step's change of ``S`` against the trapezoid rule over the plant's ``S'`` at both
-#: ends (its third-order error is about 1e-6 of the step's change here; the defects the check is there for
+#: ends (its third-order error is 1e-6 to 2e-5 of the step's change here; the defects the check is there for
 #: move the change by a share of itself), and of the envelopes.
 REL_TOL = 1e-3
 #: Relative tolerance of an identity between measured values (S' of the true plant against eq. (29) at the
@@ -97,7 +101,7 @@ def clopper_pearson_lower(k: int, n: int, confidence: float = CONFIDENCE) -> flo
 
 
 def box_ranges(box: UncertaintyBox) -> dict[str, tuple[str, float, float, str]]:
-    """The sampled ranges: the verification's body box, the sweep's ``theta_b(0)``, run A's ``tau_ex``.
+    """The sampled ranges: the verification's body box, the sweep's ``theta_b(0)``, ``omega_b(0)``, run A's ``tau_ex``.
 
     Parameters
     ----------
@@ -112,6 +116,7 @@ def box_ranges(box: UncertaintyBox) -> dict[str, tuple[str, float, float, str]]:
     units = {name: DEFAULT_BOX[name][3] for name in ("mb", "Ib", "l")}
     ranges = {name: (f"plant.{name}", *getattr(box, name), units[name]) for name in ("mb", "Ib", "l")}
     ranges["theta_b0"] = DEFAULT_BOX["theta_b0"]
+    ranges["omega_b0"] = ("plant.omega_b0", *OMEGA_B0_RANGE, "rad/s")
     ranges["tau_ex"] = ("plant.tau_ex_amplitude", *TAU_EX_RANGE, "N.m")
     return ranges
 
@@ -145,6 +150,7 @@ def run_parameters(sample: Mapping[str, float], base: Mapping[str, float] | None
             "plant.Dw": 0.0,
             "plant.Db": 0.0,
             "plant.theta_b0": float(sample["theta_b0"]),
+            "plant.omega_b0": float(sample["omega_b0"]),
             # tau_ex = amplitude sin(0 t + pi/2): constant.
             "plant.tau_ex_amplitude": float(sample["tau_ex"]),
             "plant.tau_ex_omega": 0.0,
@@ -156,12 +162,14 @@ def run_parameters(sample: Mapping[str, float], base: Mapping[str, float] | None
             **base,
             **{f"plant.{n}": v for n, v in body.items()},
             "plant.theta_b0": float(sample["theta_b0"]),
+            "plant.omega_b0": float(sample["omega_b0"]),
         },
         # Theorem 3 without the disturbance: run B with tau_ex = 0, as long as the wheel needs (horizon_c).
         "C": {
             **base,
             **{f"plant.{n}": v for n, v in body.items()},
             "plant.theta_b0": float(sample["theta_b0"]),
+            "plant.omega_b0": float(sample["omega_b0"]),
             "plant.tau_ex_amplitude": 0.0,
         },
     }
@@ -784,9 +792,9 @@ def claim_reaching_time_fmu(records: Sequence[dict]) -> Claim:
     with_paper = [a for a in judged if a.get("paper_bound_applicable")]
     return _box_claim(
         "reaching_time_fmu",
-        "From S(0) = c theta_b(0) outside the layer (run A: the augmenting function off), the FMUs' |S| stays "
-        "below eq. (29)'s envelope |S(0)| + int A^-1 (|m11^ tau_tilde2 - D2 tau_tilde1| - k) dt (any tau_tilde, "
-        "with the held torque's measured drift) and reaches the layer |S| <= phi no later than it; where "
+        "From S(0) = omega_b(0) + c theta_b(0) outside the layer (run A: the augmenting function off), the FMUs' "
+        "|S| stays below eq. (29)'s envelope |S(0)| + int A^-1 (|m11^ tau_tilde2 - D2 tau_tilde1| - k) dt (any "
+        "tau_tilde, with the held torque's measured drift) and reaches the layer |S| <= phi no later than it; where "
         "Assumption 1 holds from a t1 to the reaching, also within Theorem 2's A_max (|S(t1)| - phi) / gamma",
         "(26)-(29), Theorem 2",
         records,

@@ -45,7 +45,7 @@ DEFAULTS: Mapping[str, float] = MappingProxyType(
 
 _NOMINAL = ("mw", "Iw", "r", "mb", "Ib", "l", "g")
 #: What the box's FMU runs sample (:func:`verification.fmu_box.run_parameters`) whatever a variant sets.
-_SAMPLED = frozenset({"plant.theta_b0", *(f"plant.{n}" for n in BODY)})
+_SAMPLED = frozenset({"plant.theta_b0", "plant.omega_b0", *(f"plant.{n}" for n in BODY)})
 
 #: The inputs a check may read (:meth:`Variant.view`), and the FMU parameters each is made of. ``box`` is
 #: the body-parameter box: the default one is drawn around the plant's and the controller's bodies, so it
@@ -60,7 +60,7 @@ INPUTS: Mapping[str, tuple[str, ...]] = MappingProxyType(
         "X": ("controller.c1", "controller.c2", "controller.c3", "controller.c4"),
         "gains": tuple(f"controller.{n}" for n in TsmcNdoGains.__dataclass_fields__),
         "box": tuple(f"{c}.{n}" for c in ("plant", "controller") for n in BODY),
-        # The FMU runs take every parameter; the box's runs sample the plant's body and initial angle themselves.
+        # The FMU runs take every parameter; the box's runs sample the plant's body, initial angle and rate themselves.
         "fmu_parameters": tuple(DEFAULTS),
         "box_fmu_parameters": tuple(k for k in DEFAULTS if k not in _SAMPLED),
     }
