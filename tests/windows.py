@@ -125,6 +125,7 @@ class Windows:
     wine: str
     prefix: Path
     python_dir: Path
+    version: str = ""  # sys.version of the Windows CPython, once started
 
     @property
     def python(self) -> Path:
@@ -209,7 +210,10 @@ def prepare(prefix: Path, cache: Path | None = None) -> Windows:
     if wine is None:
         raise WindowsUnavailableError("no Wine (apt-get install wine64, or set WINE to a Wine loader)")
     windows = Windows(wine, Path(prefix), embeddable_python(cache))
-    windows.start()
+    try:
+        windows.start()
+    except (OSError, subprocess.SubprocessError) as exc:  # a hung or missing program of Wine's
+        raise WindowsUnavailableError(f"Wine did not start in {prefix}: {exc!r}") from exc
     return windows
 
 

@@ -139,6 +139,7 @@ def run_parameters(sample: Mapping[str, float], base: Mapping[str, float] | None
         ``{"A": {...}, "B": {...}, "C": {...}}``, FMU variable to value.
     """
     body = {name: float(sample[name]) for name in ("mb", "Ib", "l")}
+    initial = {f"plant.{name}": float(sample[name]) for name in ("theta_b0", "omega_b0")}  # every run's x(0)
     base = dict(base or {})
     # Run A's controller model is the plant itself: the sample's body, and the variant's plant wheel and g.
     wheel = {n: {**DEFAULTS, **base}[f"plant.{n}"] for n in ("mw", "Iw", "r", "g")}
@@ -149,8 +150,7 @@ def run_parameters(sample: Mapping[str, float], base: Mapping[str, float] | None
             **matched,
             "plant.Dw": 0.0,
             "plant.Db": 0.0,
-            "plant.theta_b0": float(sample["theta_b0"]),
-            "plant.omega_b0": float(sample["omega_b0"]),
+            **initial,
             # tau_ex = amplitude sin(0 t + pi/2): constant.
             "plant.tau_ex_amplitude": float(sample["tau_ex"]),
             "plant.tau_ex_omega": 0.0,
@@ -158,18 +158,12 @@ def run_parameters(sample: Mapping[str, float], base: Mapping[str, float] | None
             "controller.Tf": 0.0,
         },
         # The paper's design: the variant's disturbance and controller (the FMUs' start values by default).
-        "B": {
-            **base,
-            **{f"plant.{n}": v for n, v in body.items()},
-            "plant.theta_b0": float(sample["theta_b0"]),
-            "plant.omega_b0": float(sample["omega_b0"]),
-        },
+        "B": {**base, **{f"plant.{n}": v for n, v in body.items()}, **initial},
         # Theorem 3 without the disturbance: run B with tau_ex = 0, as long as the wheel needs (horizon_c).
         "C": {
             **base,
             **{f"plant.{n}": v for n, v in body.items()},
-            "plant.theta_b0": float(sample["theta_b0"]),
-            "plant.omega_b0": float(sample["omega_b0"]),
+            **initial,
             "plant.tau_ex_amplitude": 0.0,
         },
     }

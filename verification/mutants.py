@@ -517,7 +517,7 @@ def mutation_run(
                 "file": f"mwip/core/{m.file}",
                 "killed": killed(baseline, run),
                 "kill_kinds": kill_kinds(baseline, run),
-                "killed_by_crash": [c for c in killed(baseline, run) if run["crashed"] or c in run["raised"]],
+                "killed_by_crash": [c for c, k in kill_kinds(baseline, run).items() if k in ("raised", "crashed")],
                 "crashed": run["crashed"],
                 "claims": run["claims"],
                 "verdicts": run["verdicts"],

@@ -319,21 +319,20 @@ static void append_place(char* out, size_t size, const char* what, const char* p
  * folder, the Windows folder, the current folder, then PATH, as this process has them now. A list
  * longer than `size` ends in "(cut)". */
 static void search_places(char* out, size_t size) {
-    char dir[MAX_PATH + 16], path[32768];
+    char dir[MAX_PATH] = "", windows[MAX_PATH] = "", system16[MAX_PATH + 8] = "", path[32768];
     out[0] = '\0';
     DWORD n = GetModuleFileNameA(NULL, dir, MAX_PATH);
     if (n && n < MAX_PATH) {
-        dir[n] = '\0';
         char* slash = strrchr(dir, '\\');
         if (slash) *slash = '\0';
     }
     append_place(out, size, "the host's folder", dir, n, MAX_PATH);
     n = GetSystemDirectoryA(dir, MAX_PATH);
     append_place(out, size, "the system folder", dir, n, MAX_PATH);
-    n = GetWindowsDirectoryA(dir, MAX_PATH);
-    append_place(out, size, "the 16-bit system folder", strcat(dir, "\\System"), n, MAX_PATH);
-    n = GetWindowsDirectoryA(dir, MAX_PATH);
-    append_place(out, size, "the Windows folder", dir, n, MAX_PATH);
+    DWORD w = GetWindowsDirectoryA(windows, MAX_PATH);
+    if (w && w < MAX_PATH) snprintf(system16, sizeof system16, "%s\\System", windows);
+    append_place(out, size, "the 16-bit system folder", system16, w, MAX_PATH);
+    append_place(out, size, "the Windows folder", windows, w, MAX_PATH);
     n = GetCurrentDirectoryA(MAX_PATH, dir);
     append_place(out, size, "the current folder", dir, n, MAX_PATH);
     n = GetEnvironmentVariableA("PATH", path, sizeof path);
